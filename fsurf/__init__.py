@@ -1,0 +1,16 @@
+"""fsurf: render implicit surfaces typed as equations.
+
+    >>> import fsurf
+    >>> r = fsurf.render("sin(x) sin(y) sin(z) = -0.1", width=64, height=64, bounds=(-5, 5))
+    >>> r.save("eggcrate.png")
+
+OpenImageIO and prompt_toolkit load on first use; the marcher is compiled on
+the first render (or loaded from numba's cache).
+"""
+
+__version__ = "0.1.0"
+
+from fsurf.errors import FsurfError  # noqa: E402
+from fsurf.render import Render, render  # noqa: E402  (binds fsurf.render to the function, not the module)
+
+__all__ = ["FsurfError", "Render", "render", "__version__"]

@@ -1,0 +1,174 @@
+"""command line → renders, scripts and reports; user errors exit 2 with one clear message.
+
+    fsurf render "EQUATION" -o out.png [--size 512x512] [--bounds -5:5] [--eye 12,9,15]
+                 [--look-at 0,0,0] [--up 0,1,0] [--fov 40] [--theta 30 --phi -20 --distance 20]
+                 [--method robust|newton|monotone] [--aa N] [--set tol=1e-9] [--stats] [--show-code]
+    fsurf run scene.fsurf [-o out.png] [--stats]
+
+Scene options are read by the language's own grammar (`--eye` becomes the
+statement `eye ...`), so they accept the same constant expressions
+(`--eye "pi/2, pi/2, pi/2"`) and fail with the same messages. Values that
+begin with a minus sign (`--bounds -5:5`) work as typed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from fsurf.errors import FsurfError
+
+# option → the statement it becomes
+SCENE_OPTIONS = {
+    "--size": "size",
+    "--bounds": "bounds",
+    "--eye": "eye",
+    "--look-at": "look_at",
+    "--up": "up",
+    "--fov": "fov",
+    "--method": "method",
+    "--aa": "aa",
+    "--front": "front",
+    "--back": "back",
+    "--background": "background",
+}
+ORBIT_OPTIONS = ("--theta", "--phi", "--distance")
+VALUE_OPTIONS = {*SCENE_OPTIONS, *ORBIT_OPTIONS, "--set", "-o", "--output"}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(2, f"error: {message} (see '{self.prog} --help')\n")
+
+
+def _join_values(argv: list[str]) -> list[str]:
+    """`--bounds -5:5` → `--bounds=-5:5`, so argparse does not take -5:5 for an option."""
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg in VALUE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") and argv[i + 1] != "--":
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(arg)
+            i += 1
+    return out
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fsurf", description="Render implicit surfaces typed as equations.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    render = sub.add_parser("render", help="render one equation to an image")
+    render.add_argument("equation", help='e.g. "sin(x) sin(y) sin(z) = -0.1" (definitions may precede it, with ;)')
+    render.add_argument("-o", "--output", help="image file: .png, .exr (with Z, N, P channels), .tif, .jpg")
+    for option in SCENE_OPTIONS:
+        render.add_argument(option, metavar="VALUE")
+    for option in ORBIT_OPTIONS:
+        render.add_argument(option, metavar="DEGREES" if option != "--distance" else "LENGTH")
+    render.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="tol, min_step, max_step, ...")
+    render.add_argument("--stats", action="store_true", help="print evaluations per ray and timings")
+    render.add_argument("--show-code", action="store_true", help="print the generated kernel source")
+
+    run = sub.add_parser("run", help="run a .fsurf script (the statements the REPL takes)")
+    run.add_argument("script")
+    run.add_argument("-o", "--output", help="where to write the final scene when the script has no save")
+    run.add_argument("--stats", action="store_true")
+    return parser
+
+
+def _scene_statements(args) -> str:
+    """The scene options as statements of the language, one a line."""
+    lines = []
+    for option, statement in SCENE_OPTIONS.items():
+        value = getattr(args, option[2:].replace("-", "_"))
+        if value is not None:
+            lines.append(f"{statement} {value}")
+    orbit = [f"{o[2:]}={getattr(args, o[2:])}" for o in ORBIT_OPTIONS if getattr(args, o[2:]) is not None]
+    if orbit:
+        lines.append("orbit " + ", ".join(orbit))
+    if args.set:
+        lines.append("set " + ", ".join(args.set))
+    return "\n".join(lines)
+
+
+def _print_stats(stats: dict, out=sys.stdout) -> None:
+    cached = "kernel from cache" if stats["kernel_cached"] else f"kernel compiled in {stats['kernel_compile_s']:.2f} s"
+    print(
+        f"rays {stats['rays']}, hits {100 * stats['hit_fraction']:.1f}%, method {stats['method']}\n"
+        f"evaluations per ray: mean {stats['evals_per_ray_mean']:.2f}, max {stats['evals_per_ray_max']}, "
+        f"mean over rays in the box {stats['evals_per_box_ray_mean']:.2f}\n"
+        f"time: parse {stats['parse_s']:.3f} s, compile {stats['compile_s']:.3f} s ({cached}), "
+        f"march {stats['march_s']:.3f} s, shade {stats['shade_s']:.3f} s, total {stats['total_s']:.3f} s",
+        file=out,
+    )
+
+
+def _render(args) -> int:
+    from fsurf.parse import parse
+    from fsurf.render import render_scene, scene_from_text
+
+    scene = scene_from_text(args.equation)
+    options = _scene_statements(args)
+    if options:  # applied after the equation's own statements, so they win
+        for statement in parse(options, scene.env, source="options")[0]:
+            scene = scene.apply(statement)
+    if args.show_code:
+        if scene.equation is None:
+            raise FsurfError("there is no equation to show code for")
+        print(render_source(scene))
+        if not args.output:
+            return 0
+    if not args.output:
+        raise FsurfError("say where to write the image with -o FILE (e.g. -o out.png)")
+    result = render_scene(scene)
+    result.save(args.output)
+    if args.stats:
+        _print_stats(result.stats)
+    return 0
+
+
+def render_source(scene) -> str:
+    """The generated kernel source for the scene's equation (what --show-code prints)."""
+    from fsurf.kernel import generate_source
+    from fsurf.symbols import COORDINATES
+
+    names = tuple(sorted(s.name for s in scene.equation.expr.free_symbols if s not in COORDINATES))
+    return generate_source(scene.equation.expr, names, scene.equation.text)[0]
+
+
+def _run(args) -> int:
+    from pathlib import Path
+
+    from fsurf.render import run_script
+
+    path = Path(args.script)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise FsurfError(f"cannot read '{path}': {err.strerror}") from None
+    for out, result in run_script(text, source=str(path), default_output=args.output):
+        print(f"wrote {out}")
+        if args.stats:
+            _print_stats(result.stats)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The `fsurf` command; returns the exit status (2 for user errors, 130 for Ctrl-C)."""
+    argv = sys.argv[1:] if argv is None else argv
+    parser = _parser()
+    args = parser.parse_args(_join_values(argv))
+    try:
+        if args.command == "render":
+            return _render(args)
+        if args.command == "run":
+            return _run(args)
+        parser.print_help()
+        return 0
+    except FsurfError as err:
+        print(err, file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,491 @@
+"""Arrays → image files (and back), image comparison, terminal previews.
+
+Renders are float arrays: linear colour with premultiplied alpha, plus depth,
+normals and positions. This module is the one place that turns them into
+files people can open (PNG, EXR, TIFF, JPEG via OpenImageIO), reads them back
+for golden-image tests, and draws them in a terminal. It owns the colour
+conventions at that boundary, so no other stage needs to know them:
+
+- 8- and 16-bit files (PNG, TIFF, JPEG) hold sRGB-encoded colour with
+  straight (unassociated) alpha; JPEG has no alpha and is composited over
+  black. We un-premultiply, encode and quantise here, then tell OpenImageIO
+  the data is already unassociated ("oiio:UnassociatedAlpha" = 1) so it does
+  not divide by alpha a second time.
+- EXR holds float32 linear premultiplied RGBA as given, plus Z (depth, inf
+  kept where no hit), N.x N.y N.z and P.x P.y P.z (0 where no hit; alpha says
+  which pixels were hit), zip-compressed.
+
+`read` undoes `write`: it returns linear, premultiplied float32 pixels for
+every format. Writes are whole or nothing: OpenImageIO encodes into memory
+(libpng would report success on a full disk, libjpeg would exit the process),
+then Python copies the bytes to a hidden file in the target's folder, syncs
+it and renames it onto the target. OpenImageIO is imported inside functions
+so that `import fsurf` stays fast.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import secrets
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fsurf.errors import FsurfError
+
+# OpenImageIO's format name for each extension we write (matched lower-case).
+_FORMATS = {".png": "png", ".exr": "openexr", ".tif": "tiff", ".tiff": "tiff", ".jpg": "jpeg", ".jpeg": "jpeg"}
+_OIIO_TYPES = {np.uint8: "uint8", np.uint16: "uint16", np.float32: "float"}
+_JPEG_QUALITY = "jpeg:95"
+_COPY_CHUNK = 1 << 20
+_NONFINITE_ERROR = 1e30  # stands in for an infinite error inside OIIO compare
+_PREVIEW_CHECKER = 4  # checker square size, in preview pixels
+_PREVIEW_GREYS = (0.012, 0.025)  # linear greys of the background checker
+
+
+@dataclass
+class ImageData:
+    """An image read from a file: pixels, channel names, metadata.
+
+    `pixels` is (H, W, C) float32, linear colour with premultiplied alpha
+    (what `write` took), row 0 at the top; `channels` names the C channels in
+    order; `metadata` holds the file's attributes.
+    """
+
+    pixels: np.ndarray
+    channels: list[str]
+    metadata: dict[str, str | float | int] = field(default_factory=dict)
+
+
+@dataclass
+class Comparison:
+    """The result of `compare`: OpenImageIO's error statistics, and the difference.
+
+    Errors are absolute, per channel value. `nfail` counts pixels with any
+    channel off by more than failthresh, `nwarn` those off by more than
+    warnthresh (failing ones included, as OpenImageIO counts them). A
+    non-finite value that differs (inf against a number, NaN against anything
+    but NaN) counts as an infinite error.
+    """
+
+    meanerror: float
+    rms_error: float
+    maxerror: float
+    max_at: tuple[int, int, int]  # (row, column, channel) of the largest error
+    nfail: int
+    nwarn: int
+    fail_fraction: float
+    difference: np.ndarray  # (H, W, C) float32 |a - b|
+
+    @property
+    def passed(self) -> bool:
+        """True when no pixel fails."""
+        return self.nfail == 0
+
+    def summary(self) -> str:
+        """One line for a failing test's message."""
+        y, x, c = self.max_at
+        return (
+            f"{self.nfail} pixels fail ({100 * self.fail_fraction:.3g}%), "
+            f"{self.nwarn} warn; max error {self.maxerror:.4g} at row {y}, "
+            f"column {x}, channel {c}; mean {self.meanerror:.3g}, "
+            f"rms {self.rms_error:.3g}"
+        )
+
+
+# --- sRGB transfer function -------------------------------------------------
+
+
+def _floats(x) -> np.ndarray:
+    a = np.asarray(x)
+    return a if np.issubdtype(a.dtype, np.floating) else a.astype(np.float64)
+
+
+def srgb_encode(linear) -> np.ndarray:
+    """Linear values → sRGB-encoded values (IEC 61966-2-1 piecewise curve).
+
+    Works elementwise on any array; float32 stays float32. Values are not
+    clipped: below the 0.0031308 knee (negatives included) the curve is
+    12.92·x, above it 1.055·x^(1/2.4) − 0.055.
+    """
+    x = _floats(linear)
+    high = 1.055 * np.power(np.maximum(x, 0.0031308), 1 / 2.4) - 0.055
+    return np.where(x <= 0.0031308, 12.92 * x, high).astype(x.dtype, copy=False)
+
+
+def srgb_decode(srgb) -> np.ndarray:
+    """sRGB-encoded values → linear values; the inverse of `srgb_encode`."""
+    s = _floats(srgb)
+    high = np.power((np.maximum(s, 0.04045) + 0.055) / 1.055, 2.4)
+    return np.where(s <= 0.04045, s / 12.92, high).astype(s.dtype, copy=False)
+
+
+# --- writing ----------------------------------------------------------------
+
+
+def write(path, rgba, *, depth=None, normal=None, position=None, metadata=None) -> None:
+    """Write a render to `path`, whole or not at all; the format is its extension.
+
+    `rgba` is (H, W, 4) linear colour with premultiplied alpha. `depth` (H, W),
+    `normal` and `position` (H, W, 3) go into an EXR as Z, N.*, P.* channels
+    and are ignored by the other formats. `metadata` (str → str/int/float)
+    becomes image attributes; PNG, TIFF and JPEG store text only, so numbers
+    are written as their str() (and TIFF and JPEG keep only standard names
+    such as Software and ImageDescription). Raises FsurfError for an unknown
+    extension or a file that cannot be written; an existing file at `path`
+    is then left as it was.
+    """
+    path = os.fspath(path)
+    fmt = _format_of(path)
+    rgba = np.asarray(rgba, dtype=np.float32)
+    if rgba.ndim != 3 or rgba.shape[2] != 4:
+        raise ValueError(f"rgba must be (H, W, 4), not {rgba.shape}")
+    if fmt == "openexr":
+        pixels, channels = _exr_pixels(rgba, depth, normal, position)
+    else:
+        pixels, channels = _display_pixels(rgba, fmt)
+    attrs = dict(metadata or {})
+    if fmt != "openexr":
+        attrs = {k: v if isinstance(v, str) else str(v) for k, v in attrs.items()}
+    folder = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        problem = "is not a folder" if os.path.exists(folder) else "does not exist"
+        raise FsurfError(f"cannot write '{path}': folder '{folder}' {problem}")
+    # OpenImageIO encodes into memory and Python does the disk I/O: libpng
+    # ignores a full disk (a truncated file "succeeds") and libjpeg exits the
+    # whole process on one, so neither may write to the disk itself.
+    with _scratch_file() as scratch:
+        try:
+            _oiio_write(scratch, fmt, pixels, channels, attrs)
+        except _OIIOError as err:
+            raise FsurfError(f"cannot write '{path}': {err}") from None
+        _write_atomic(path, scratch)
+
+
+def _format_of(path: str) -> str:
+    ext = os.path.splitext(path)[1]
+    if ext.lower() not in _FORMATS:
+        what = f"unknown image format '{ext}'" if ext else "no file extension"
+        raise FsurfError(f"cannot write '{path}': {what} (use .png, .exr, .tif or .jpg)")
+    return _FORMATS[ext.lower()]
+
+
+def _exr_pixels(rgba, depth, normal, position):
+    h, w = rgba.shape[:2]
+    planes, channels = [rgba], ["R", "G", "B", "A"]
+    if depth is not None:
+        z = np.asarray(depth, dtype=np.float32)
+        planes.append(_shaped(z, (h, w), "depth")[..., None])
+        channels.append("Z")
+    for name, arr in (("N", normal), ("P", position)):
+        if arr is not None:
+            a = _shaped(np.asarray(arr, dtype=np.float32), (h, w, 3), name)
+            planes.append(np.where(np.isfinite(a), a, np.float32(0)))
+            channels += [f"{name}.x", f"{name}.y", f"{name}.z"]
+    return np.ascontiguousarray(np.concatenate(planes, axis=2)), channels
+
+
+def _shaped(a, shape, name):
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, not {a.shape}")
+    return a
+
+
+def _display_pixels(rgba, fmt):
+    """Premultiplied linear → straight sRGB, quantised (8-bit, or 16 for TIFF)."""
+    alpha = np.clip(rgba[..., 3:], 0.0, 1.0)
+    if fmt == "jpeg":  # over black: premultiplied colour already is that
+        colour, alpha = rgba[..., :3], None
+    else:
+        safe = np.where(alpha > 0, alpha, np.float32(1))
+        colour = np.where(alpha > 0, rgba[..., :3] / safe, np.float32(0))
+    encoded = srgb_encode(np.clip(np.nan_to_num(colour), 0.0, 1.0))
+    planes = [encoded] if alpha is None else [encoded, alpha]
+    dtype = np.uint16 if fmt == "tiff" else np.uint8
+    top = np.iinfo(dtype).max
+    values = np.floor(np.concatenate(planes, axis=2) * top + 0.5).astype(dtype)
+    return values, ["R", "G", "B"] if alpha is None else ["R", "G", "B", "A"]
+
+
+@contextlib.contextmanager
+def _scratch_file():
+    """A file name for OpenImageIO to write to: in memory where Linux allows."""
+    if hasattr(os, "memfd_create") and os.path.isdir("/proc/self/fd"):
+        fd = os.memfd_create("fsurf-image")
+        try:
+            yield f"/proc/self/fd/{fd}"
+        finally:
+            os.close(fd)
+    else:
+        with tempfile.TemporaryDirectory(prefix="fsurf-") as folder:
+            yield os.path.join(folder, "image")
+
+
+def _write_atomic(path: str, source: str) -> None:
+    """Copy `source` to a hidden file beside `path`, sync it, rename it onto `path`."""
+    folder, base = os.path.split(path)
+    ext = os.path.splitext(path)[1]
+    tmp = os.path.join(folder, f".{base}.{secrets.token_hex(4)}.tmp{ext}")
+    try:
+        dst = open(tmp, "xb")
+    except OSError as err:
+        raise FsurfError(f"cannot write '{path}': {_describe(err)}") from err
+    try:
+        with dst, open(source, "rb") as src:
+            shutil.copyfileobj(src, dst, _COPY_CHUNK)
+            dst.flush()
+            os.fsync(dst.fileno())
+        os.replace(tmp, path)
+    except BaseException as err:  # KeyboardInterrupt too: never leave tmp behind
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        if isinstance(err, OSError):
+            raise FsurfError(f"cannot write '{path}': {_describe(err)}") from err
+        raise
+
+
+class _OIIOError(Exception):
+    """OpenImageIO said no; the message is its geterror() text."""
+
+
+def _oiio_write(name, fmt, pixels, channels, attrs) -> None:
+    import OpenImageIO as oiio
+
+    h, w, c = pixels.shape
+    spec = oiio.ImageSpec(w, h, c, _OIIO_TYPES[pixels.dtype.type])
+    spec.channelnames = tuple(channels)
+    spec.alpha_channel = channels.index("A") if "A" in channels else -1
+    spec.z_channel = channels.index("Z") if "Z" in channels else -1
+    for key, value in attrs.items():
+        spec.attribute(key, value)
+    if fmt == "openexr":
+        spec.attribute("compression", "zip")
+        spec.attribute("oiio:ColorSpace", "Linear")  # OIIO 3 names it lin_rec709_scene
+    else:
+        spec.attribute("oiio:ColorSpace", "sRGB")
+        spec.attribute("oiio:UnassociatedAlpha", 1)  # already straight: no divide
+        if fmt == "jpeg":
+            spec.attribute("Compression", _JPEG_QUALITY)
+            spec.attribute("jpeg:subsampling", "4:4:4")  # keep sharp silhouettes
+        elif fmt == "tiff":
+            spec.attribute("compression", "zip")
+    out = oiio.ImageOutput.create(fmt)
+    if out is None:
+        raise _OIIOError(_brief(oiio.geterror()) or "no OpenImageIO writer")
+    try:
+        if not out.open(name, spec):
+            raise _OIIOError(_brief(out.geterror()) or "cannot open for writing")
+        if not out.write_image(pixels):
+            raise _OIIOError(_brief(out.geterror()) or "write failed")
+    finally:
+        closed = out.close()
+    if not closed:
+        raise _OIIOError(_brief(out.geterror()) or "write failed on close")
+
+
+def _describe(err: OSError) -> str:
+    if err.errno in (errno.EACCES, errno.EPERM):
+        return "permission denied"
+    if err.errno == errno.EROFS:
+        return "the disk is read-only"
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        return "no space left on the disk"
+    if err.errno == errno.EISDIR:
+        return "it is a folder"
+    return (err.strerror or str(err)).lower()
+
+
+def _brief(message: str, limit: int = 200) -> str:
+    line = message.strip().splitlines()[0] if message.strip() else ""
+    return line if len(line) <= limit else line[: limit - 1] + "…"
+
+
+def write_difference(path, a, b, scale: float = 10.0) -> None:
+    """Write |a − b| × scale as an opaque image, to see where a golden test failed.
+
+    `a` and `b` are paths or (H, W, C) arrays. Colour channels show their own
+    differences; an alpha difference shows in all three; a non-finite
+    difference is full white. Atomic, like `write`.
+    """
+    diff = _difference(*_pair(a, b))
+    if diff.shape[2] >= 3:
+        vis = diff[..., :3]
+        if diff.shape[2] >= 4:
+            vis = np.maximum(vis, diff[..., 3:4])
+    else:
+        vis = np.repeat(diff.max(axis=2, keepdims=True), 3, axis=2)
+    vis = np.clip(np.nan_to_num(vis * scale, nan=1.0, posinf=1.0), 0.0, 1.0)
+    opaque = np.ones(vis.shape[:2] + (1,), np.float32)
+    write(path, np.concatenate([vis, opaque], axis=2).astype(np.float32))
+
+
+# --- reading ----------------------------------------------------------------
+
+
+def read(path) -> ImageData:
+    """Read an image file back as linear, premultiplied float32 pixels.
+
+    Integer files (PNG, TIFF, JPEG) are sRGB-decoded unless OpenImageIO
+    reports a linear colour space, and straight alpha is premultiplied;
+    float files (EXR) are returned as stored. Raises FsurfError for a
+    missing or unreadable file.
+    """
+    import OpenImageIO as oiio
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FsurfError(f"cannot read '{path}': no such file")
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)  # give straight alpha as stored
+    inp = oiio.ImageInput.open(path, config)
+    if inp is None:
+        raise FsurfError(f"cannot read '{path}': {_brief(oiio.geterror())}")
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image("float")
+        error = inp.geterror()
+    finally:
+        inp.close()
+    if pixels is None:
+        raise FsurfError(f"cannot read '{path}': {_brief(error) or 'read failed'}")
+    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
+    channels = list(spec.channelnames)
+    metadata = {p.name: _plain(p.value) for p in spec.extra_attribs}
+    colorspace = str(metadata.get("oiio:ColorSpace", "")).lower()
+    if spec.format.basetype not in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE):
+        if "lin" not in colorspace:
+            colour = [i for i, n in enumerate(channels) if n not in ("A", "Z")]
+            pixels[..., colour] = srgb_decode(pixels[..., colour])
+        if spec.alpha_channel >= 0 and spec.get_int_attribute("oiio:UnassociatedAlpha"):
+            alpha = pixels[..., spec.alpha_channel : spec.alpha_channel + 1]
+            others = [i for i in range(len(channels)) if i != spec.alpha_channel]
+            pixels[..., others] *= alpha
+    return ImageData(pixels=pixels, channels=channels, metadata=metadata)
+
+
+def _plain(value):
+    return value if isinstance(value, (str, int, float)) else str(value)
+
+
+# --- comparing --------------------------------------------------------------
+
+
+def compare(a, b, *, failthresh: float, warnthresh: float | None = None) -> Comparison:
+    """Compare two images with OpenImageIO's ImageBufAlgo.compare.
+
+    `a` and `b` are paths (read with `read`, so in linear premultiplied
+    values) or (H, W, C) / (H, W) float arrays of the same shape. Raises
+    FsurfError when the shapes differ.
+    """
+    import OpenImageIO as oiio
+
+    a, b = _pair(a, b)
+    warnthresh = failthresh if warnthresh is None else warnthresh
+    # OIIO mishandles inf and NaN: equal ones become 0, differing ones a huge gap.
+    same = (a == b) | (np.isnan(a) & np.isnan(b))
+    broken = ~(np.isfinite(a) & np.isfinite(b)) & ~same
+    fa = np.where(np.isfinite(a) & ~broken, a, np.float32(0))
+    fb = np.where(np.isfinite(b) & ~broken, b, np.float32(0))
+    fb[broken] = _NONFINITE_ERROR
+    r = oiio.ImageBufAlgo.compare(_buffer(fa), _buffer(fb), failthresh, warnthresh)
+    mean, rms, top = r.meanerror, r.rms_error, r.maxerror
+    if broken.any():
+        mean = rms = top = float("inf")
+    h, w = a.shape[:2]
+    return Comparison(
+        meanerror=float(mean),
+        rms_error=float(rms),
+        maxerror=float(top),
+        max_at=(int(r.maxy), int(r.maxx), int(r.maxc)),
+        nfail=int(r.nfail),
+        nwarn=int(r.nwarn),
+        fail_fraction=int(r.nfail) / (h * w),
+        difference=_difference(a, b),
+    )
+
+
+def _pair(a, b) -> tuple[np.ndarray, np.ndarray]:
+    a, b = _pixels_of(a), _pixels_of(b)
+    if a.shape != b.shape:
+        raise FsurfError(f"cannot compare images of different shapes: {a.shape} and {b.shape}")
+    return a, b
+
+
+def _pixels_of(image) -> np.ndarray:
+    if isinstance(image, (str, os.PathLike)):
+        return read(image).pixels
+    a = np.asarray(image, dtype=np.float32)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3:
+        raise ValueError(f"an image must be (H, W, C), not {a.shape}")
+    return a
+
+
+def _difference(a, b) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        diff = np.abs(a - b)
+    same = (a == b) | (np.isnan(a) & np.isnan(b))
+    diff[same] = 0  # inf - inf and NaN - NaN are no difference
+    diff[np.isnan(diff)] = np.inf
+    return diff
+
+
+def _buffer(pixels: np.ndarray):
+    import OpenImageIO as oiio
+
+    h, w, c = pixels.shape
+    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, c, "float"))
+    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, c), np.ascontiguousarray(pixels))
+    return buf
+
+
+# --- terminal preview -------------------------------------------------------
+
+
+def terminal_preview(rgba, columns: int, rows: int) -> str:
+    """Draw an image as text: ▀ characters with 24-bit ANSI colours.
+
+    Each character shows two pixels (foreground on top, background below),
+    and a character cell is about twice as tall as wide, so pixels stay
+    square. The image is box-filtered (or, when enlarged, repeated) to fit
+    within columns × rows characters, composited over a dark checker, and
+    sRGB-encoded. Lines end with a colour reset and are joined by newlines.
+    """
+    rgba = np.nan_to_num(np.asarray(rgba, dtype=np.float32))
+    if rgba.shape[2] == 3:
+        rgba = np.concatenate([rgba, np.ones_like(rgba[..., :1])], axis=2)
+    h, w = rgba.shape[:2]
+    fit = min(columns / w, 2 * rows / h)
+    out_w = max(1, min(columns, round(w * fit)))
+    out_h = max(2, min(2 * rows, 2 * round(h * fit / 2)))
+    small = _box_resize(rgba, out_h, out_w)
+    yy, xx = np.mgrid[0:out_h, 0:out_w] // _PREVIEW_CHECKER
+    grey = np.where((yy + xx) % 2 == 0, *_PREVIEW_GREYS)[..., None]
+    colour = small[..., :3] + (1 - np.clip(small[..., 3:4], 0, 1)) * grey
+    rgb = np.floor(np.clip(srgb_encode(np.clip(colour, 0, 1)), 0, 1) * 255 + 0.5)
+    rgb = rgb.astype(int)
+    lines = []
+    for top, bottom in zip(rgb[0::2], rgb[1::2], strict=True):
+        cells = [
+            f"\x1b[38;2;{t[0]};{t[1]};{t[2]}m\x1b[48;2;{b[0]};{b[1]};{b[2]}m▀"
+            for t, b in zip(top.tolist(), bottom.tolist(), strict=True)
+        ]
+        lines.append("".join(cells) + "\x1b[0m")
+    return "\n".join(lines)
+
+
+def _box_resize(image: np.ndarray, out_h: int, out_w: int) -> np.ndarray:
+    """Average the source pixels under each output pixel (nearest when enlarging)."""
+    for axis, (n, size) in enumerate(((image.shape[0], out_h), (image.shape[1], out_w))):
+        starts = (np.arange(size) * n) // size
+        counts = np.maximum(np.diff(np.append(starts, n)), 1)
+        sums = np.add.reduceat(image, starts, axis=axis)
+        shape = [1, 1, 1]
+        shape[axis] = size
+        image = sums / counts.reshape(shape)
+    return image

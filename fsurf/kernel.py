@@ -1,0 +1,361 @@
+"""sympy F → generated Python source → numba surface kernel f(x, y, z, p) → (F, Fx, Fy, Fz).
+
+sympy differentiates F, `sympy.cse` shares the work between F and its
+gradient, and a small printer with one explicit table turns the result into
+readable Python (`--show-code` prints it). The source is written to the cache
+directory under a name made from its hash and imported from there, so numba's
+own on-disk cache works (numba cannot cache functions made with `exec`): the
+same equation in a new process loads in milliseconds instead of compiling.
+
+Every kernel has the same numba signature, `SURFACE_SIGNATURE`, so the
+marchers take it as a first-class function and are compiled once for all
+equations. Parameters (`a := 0.3`) are read from the array `p`, which makes
+them runtime arguments: a new value never recompiles anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import sympy
+
+from fsurf.errors import FsurfError
+from fsurf.symbols import COORDINATES, Cbrt
+
+KERNEL_FORMAT = 1
+SURFACE_SIGNATURE = "UniTuple(float64, 4)(float64, float64, float64, float64[::1])"
+MAX_OPERATIONS = 20_000  # beyond this, differentiation has exploded: refuse clearly
+
+_loaded: dict[str, Kernel] = {}
+_lock = threading.Lock()
+compile_count = 0  # kernels compiled (not loaded from any cache) in this process
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """A compiled surface: the numba function, its source, and how it was made."""
+
+    surface: object  # numba dispatcher with SURFACE_SIGNATURE
+    source: str
+    expr: sympy.Expr
+    parameters: tuple[str, ...]
+    path: Path
+    compile_s: float  # seconds spent compiling or loading in this process
+    cached: bool  # True when numba loaded it from the on-disk cache
+    operations: int  # operation count of the generated code
+
+    def parameter_array(self, values: dict[str, float]) -> np.ndarray:
+        """The `p` argument: parameter values in the kernel's order."""
+        missing = [name for name in self.parameters if name not in values]
+        if missing:
+            raise FsurfError(f"parameter '{missing[0]}' has no value")
+        return np.array([float(values[n]) for n in self.parameters] or [0.0], dtype=np.float64)
+
+
+def cache_dir() -> Path:
+    """Where kernels live: $FSURF_CACHE_DIR, else the user's cache directory."""
+    explicit = os.environ.get("FSURF_CACHE_DIR")
+    if explicit:
+        return Path(explicit).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "fsurf"
+
+
+# --- the printer -------------------------------------------------------------
+
+# One table from sympy functions to the code they become. Anything not here
+# (and not handled by a case in `Printer.expr`) is refused with a clear error.
+FUNCTIONS = {
+    sympy.sin: "math.sin",
+    sympy.cos: "math.cos",
+    sympy.tan: "math.tan",
+    sympy.asin: "math.asin",
+    sympy.acos: "math.acos",
+    sympy.atan: "math.atan",
+    sympy.atan2: "math.atan2",
+    sympy.sinh: "math.sinh",
+    sympy.cosh: "math.cosh",
+    sympy.tanh: "math.tanh",
+    sympy.asinh: "math.asinh",
+    sympy.acosh: "math.acosh",
+    sympy.atanh: "math.atanh",
+    sympy.exp: "math.exp",
+    sympy.log: "math.log",
+    sympy.Abs: "abs",
+    sympy.sign: "sign",
+    sympy.Heaviside: "heaviside",
+    sympy.Min: "min",
+    sympy.Max: "max",
+    Cbrt: "cbrt",
+    sympy.re: "",  # all values are real: re(u) = u
+}
+
+# Small helpers the table refers to, emitted only when used.
+HELPERS = {
+    "sign": "def sign(u):\n    return 1.0 if u > 0.0 else (-1.0 if u < 0.0 else u)\n",
+    "heaviside": ("def heaviside(u):\n    return 1.0 if u > 0.0 else (0.0 if u < 0.0 else (0.5 if u == 0.0 else u))\n"),
+    "cbrt": "def cbrt(u):\n    return math.copysign(abs(u) ** (1.0 / 3.0), u)\n",
+}
+
+
+class Printer:
+    """sympy expressions → Python/numba source text, one explicit case each."""
+
+    def __init__(self, names: dict[sympy.Symbol, str]):
+        self.names = names
+        self.helpers: set[str] = set()
+
+    def expr(self, e) -> str:
+        if e in self.names:
+            return self.names[e]
+        if isinstance(e, sympy.Symbol):
+            raise FsurfError(f"'{e}' has no value")
+        if e.is_Number:
+            return self.number(e)
+        if e is sympy.pi or e is sympy.E:
+            return repr(float(e))
+        if isinstance(e, sympy.Add):
+            return self.add(e)
+        if isinstance(e, sympy.Mul):
+            return self.mul(e)
+        if isinstance(e, sympy.Pow):
+            return self.pow(e)
+        if isinstance(e, sympy.Piecewise):
+            return self.piecewise(e)
+        if isinstance(e, sympy.DiracDelta):
+            return "0.0"  # zero almost everywhere: the derivative of sign and heaviside
+        if isinstance(e, sympy.im):
+            return "0.0"
+        if isinstance(e, sympy.logic.boolalg.BooleanTrue):
+            return "True"
+        if isinstance(e, sympy.logic.boolalg.BooleanFalse):
+            return "False"
+        if isinstance(e, sympy.core.relational.Relational):
+            return f"({self.expr(e.lhs)} {e.rel_op} {self.expr(e.rhs)})"
+        if getattr(e, "func", None) in FUNCTIONS:
+            return self.call(e)
+        raise FsurfError(f"fsurf cannot compile '{e}': {type(e).__name__} is not supported")
+
+    def number(self, e) -> str:
+        value = float(e)
+        if value != value or value in (float("inf"), float("-inf")):
+            return f"float('{value}')"
+        return repr(value)
+
+    def call(self, e) -> str:
+        name = FUNCTIONS[e.func]
+        args = [self.expr(a) for a in e.args]
+        if name == "":
+            return f"({args[0]})"
+        if name in HELPERS:
+            self.helpers.add(name)
+        if e.func is sympy.Heaviside:
+            args = args[:1]  # sympy's optional H(0) argument: we use 1/2
+        return f"{name}({', '.join(args)})"
+
+    def add(self, e) -> str:
+        terms = sorted(e.args, key=sympy.default_sort_key)
+        out = self.expr(terms[0])
+        for term in terms[1:]:
+            coeff, rest = term.as_coeff_Mul()
+            if coeff.is_Number and coeff < 0:
+                out += f" - {self.factor(-term)}"
+            else:
+                out += f" + {self.factor(term)}"
+        return out
+
+    def factor(self, e) -> str:
+        """An operand of `*` or `-`: parenthesised when it is a sum."""
+        text = self.expr(e)
+        return f"({text})" if isinstance(e, sympy.Add) else text
+
+    def mul(self, e) -> str:
+        coeff, rest = e.as_coeff_Mul()
+        if coeff == -1:
+            return f"-{self.factor(rest)}"
+        numer, denom = [], []
+        for a in sympy.Mul.make_args(e):
+            if isinstance(a, sympy.Pow) and a.exp.is_Number and a.exp < 0:
+                denom.append(a.base ** (-a.exp))
+            elif a.is_Rational and not a.is_Integer and a.p == 1:
+                denom.append(sympy.Integer(a.q))
+            else:
+                numer.append(a)
+        top = " * ".join(self.power_operand(a) for a in numer) or "1.0"
+        if not denom:
+            return top
+        bottom = " * ".join(self.power_operand(a) for a in denom)
+        return f"{top} / {bottom if len(denom) == 1 else '(' + bottom + ')'}"
+
+    def power_operand(self, e) -> str:
+        """An operand of `*`, `/` or `**`: parenthesised unless it is a single term."""
+        text = self.expr(e)
+        if " " in text and not (text.endswith(")") and _balanced_call(text)) or text.startswith("-"):
+            return f"({text})"
+        return text
+
+    def pow(self, e) -> str:
+        base, exp = e.base, e.exp
+        if exp == sympy.Rational(1, 2):
+            return f"math.sqrt({self.expr(base)})"
+        if exp == -sympy.Rational(1, 2):
+            return f"1.0 / math.sqrt({self.expr(base)})"
+        if exp.is_Integer and exp < 0:
+            return f"1.0 / {self.power_operand(base ** (-exp))}"
+        if exp == 2:
+            b = self.power_operand(base)
+            return f"{b} * {b}"
+        if exp.is_Integer:
+            return f"{self.power_operand(base)} ** {int(exp)}"
+        return f"{self.power_operand(base)} ** {self.power_operand(exp)}"
+
+    def piecewise(self, e) -> str:
+        out = "math.nan"
+        for value, cond in reversed(e.args):
+            out = f"({self.expr(value)} if {self.expr(cond)} else {out})"
+        return out
+
+
+def _balanced_call(text: str) -> bool:
+    """True for `name(...)` whose outer parentheses enclose everything after the name."""
+    start = text.find("(")
+    if start < 0 or not text[:start].replace(".", "").replace("_", "").isalnum():
+        return False
+    depth = 0
+    for i, ch in enumerate(text[start:], start):
+        depth += (ch == "(") - (ch == ")")
+        if depth == 0:
+            return i == len(text) - 1
+    return False
+
+
+# --- generation ----------------------------------------------------------------
+
+
+def gradient(expr: sympy.Expr) -> list[sympy.Expr]:
+    """∇F by sympy, refusing expressions whose derivatives explode."""
+    if sympy.count_ops(expr) > MAX_OPERATIONS:
+        raise FsurfError(f"the equation is too large to compile (more than {MAX_OPERATIONS} operations)")
+    grad = [sympy.diff(expr, c) for c in COORDINATES]
+    if any(g.has(sympy.Derivative) for g in grad):
+        raise FsurfError("fsurf cannot differentiate this equation symbolically")
+    return grad
+
+
+def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> tuple[str, int]:
+    """The kernel's Python source for F = `expr`, and its operation count."""
+    grad = gradient(expr)
+    temps, (f, fx, fy, fz) = sympy.cse([expr, *grad], symbols=sympy.numbered_symbols("t"), order="none")
+    names = {c: c.name for c in COORDINATES}
+    names.update({sympy.Symbol(n, real=True): n for n in parameters})
+    printer = Printer(names)
+    body = []
+    for symbol, value in temps:
+        body.append(f"    {symbol} = {printer.expr(value)}")
+        names[symbol] = str(symbol)
+    returns = [printer.expr(v) for v in (f, fx, fy, fz)]
+    operations = int(sum(sympy.count_ops(v) for _, v in temps) + sum(sympy.count_ops(v) for v in (f, fx, fy, fz)))
+
+    header = [
+        "# fsurf surface kernel: generated, do not edit.",
+        f"# equation:   {equation or expr}",
+        f"# F(x, y, z): {sympy.sstr(expr)}",
+        f"# parameters: {', '.join(f'{n} = p[{i}]' for i, n in enumerate(parameters)) or 'none'}",
+        f"# operations: {operations}",
+        f"# kernel format {KERNEL_FORMAT}",
+        "import math",
+        "",
+        "from numba import njit",
+        "",
+        "",
+    ]
+    helpers = []
+    for name in sorted(printer.helpers):
+        helpers += ['@njit(inline="always", error_model="numpy")', HELPERS[name], ""]
+    args = [f"    {n} = p[{i}]" for i, n in enumerate(parameters)]
+    function = [
+        f'@njit("{SURFACE_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
+        "def surface(x, y, z, p):",
+        '    """F and its gradient (dF/dx, dF/dy, dF/dz) at one point."""',
+        *args,
+        *body,
+        f"    f = {returns[0]}",
+        f"    fx = {returns[1]}",
+        f"    fy = {returns[2]}",
+        f"    fz = {returns[3]}",
+        "    return f, fx, fy, fz",
+        "",
+    ]
+    return "\n".join(header + helpers + function), operations
+
+
+# --- compiling and caching ---------------------------------------------------------
+
+
+def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> Kernel:
+    """The compiled kernel for F = `expr`: from memory, from the disk cache, or compiled now."""
+    global compile_count
+    parameters = tuple(parameters)
+    source, operations = generate_source(expr, parameters, equation)
+    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+    with _lock:
+        if digest in _loaded:
+            return _loaded[digest]
+        import numba  # noqa: F401  (imported before the clock starts: it is not compile time)
+
+        start = time.perf_counter()
+        folder = cache_dir() / "kernels"
+        path = folder / f"k_{digest}.py"
+        _write_source(folder, path, source)
+        module = _import(f"fsurf_kernel_{digest}", path)
+        surface = module.surface
+        cached = sum(surface.stats.cache_hits.values()) > 0
+        if not cached:
+            compile_count += 1
+        kernel = Kernel(
+            surface=surface,
+            source=source,
+            expr=expr,
+            parameters=parameters,
+            path=path,
+            compile_s=time.perf_counter() - start,
+            cached=cached,
+            operations=operations,
+        )
+        _loaded[digest] = kernel
+        return kernel
+
+
+def _write_source(folder: Path, path: Path, source: str) -> None:
+    """Write the source once, atomically, so a concurrent process never reads half a file."""
+    try:
+        if path.exists() and path.read_text() == source:
+            return
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".k_", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(source)
+        os.replace(tmp, path)
+    except OSError as err:
+        raise FsurfError(f"cannot write the kernel cache in '{folder}': {err.strerror}") from None
+
+
+def _import(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # numba's cache looks the module up by name
+    try:
+        spec.loader.exec_module(module)
+    except Exception:
+        del sys.modules[name]
+        raise
+    return module

@@ -1,0 +1,287 @@
+"""equation text or Scene → Render: the one entry point that runs the pipeline.
+
+parse → Scene → kernel (compiled or cached) → camera rays → march → shade.
+The user interfaces (CLI, REPL, gallery, benchmarks) call only this module;
+none of them reaches into a stage's insides.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from fsurf import __version__
+from fsurf import camera as cameras
+from fsurf.errors import FsurfError
+from fsurf.kernel import Kernel, compile_surface
+from fsurf.march import march
+from fsurf.parse import Env, Save, parse
+from fsurf.scene import Scene
+from fsurf.shade import shade, unit_normals
+from fsurf.symbols import COORDINATES
+
+_UNSET = object()
+
+
+@dataclass
+class Render:
+    """What a render produced; arrays are (H, W, ...) with row 0 at the top.
+
+    depth: distance from the eye along the unit ray to the first hit, inf for
+    none; position and normal (∇F/|∇F|): NaN where nothing was hit; rgba:
+    float32 linear colour with premultiplied alpha, alpha 0 where nothing was
+    hit; origins and directions: the rays used; stats: evaluations per ray,
+    timings and what the kernel cache did.
+    """
+
+    depth: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+    rgba: np.ndarray
+    origins: np.ndarray
+    directions: np.ndarray
+    stats: dict
+    scene: Scene
+    kernel: Kernel
+
+    @property
+    def hit(self) -> np.ndarray:
+        return np.isfinite(self.depth)
+
+    def metadata(self) -> dict[str, str]:
+        s = self.scene
+        settings = {"size": f"{s.width}x{s.height}", "method": s.method, "aa": s.aa, "bounds": s.bounds}
+        settings.update(s.march_settings().__dict__)
+        return {
+            "fsurf:equation": s.equation.text,
+            "fsurf:surface": str(self.kernel.expr) + " = 0",
+            "fsurf:camera": s.camera.describe(),
+            "fsurf:settings": json.dumps(settings),
+            "fsurf:version": __version__,
+            "Software": f"fsurf {__version__}",
+            "ImageDescription": s.equation.text,
+        }
+
+    def save(self, path) -> None:
+        """Write the image; the format follows the extension (.exr adds Z, N and P channels)."""
+        from fsurf import image
+
+        image.write(
+            path, self.rgba, depth=self.depth, normal=self.normal, position=self.position, metadata=self.metadata()
+        )
+
+
+def render(
+    source: str | Scene | None = None,
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    bounds=_UNSET,
+    eye=None,
+    look_at=None,
+    up=None,
+    fov: float | None = None,
+    theta: float | None = None,
+    phi: float | None = None,
+    distance: float | None = None,
+    method: str | None = None,
+    aa: int | None = None,
+    front=None,
+    back=None,
+    background=_UNSET,
+    settings: dict | None = None,
+    env: Env | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> Render:
+    """Render an equation (definitions may precede it, separated by newlines or ';').
+
+    Keyword arguments override what the text's scene statements set, which
+    override the defaults (512x512, bounds (-5, 5), eye (12, 9, 15) looking at
+    the origin, fov 40, method robust). `bounds`: a pair for a cube, three
+    pairs for a box, None for unbounded. `theta`/`phi`/`distance` select the
+    paper's orbit camera.
+    """
+    start = time.perf_counter()
+    scene = source if isinstance(source, Scene) else scene_from_text(source or "", env)
+    scene = override(
+        scene,
+        width=width,
+        height=height,
+        bounds=bounds,
+        eye=eye,
+        look_at=look_at,
+        up=up,
+        fov=fov,
+        theta=theta,
+        phi=phi,
+        distance=distance,
+        method=method,
+        aa=aa,
+        front=front,
+        back=back,
+        background=background,
+        settings=settings,
+    )
+    return render_scene(scene, progress=progress, parse_s=time.perf_counter() - start)
+
+
+def scene_from_text(text: str, env: Env | None = None, source: str = "<input>") -> Scene:
+    """The scene a text describes (its `save` statements are ignored here)."""
+    statements, new_env = parse(text, env or Env(), source=source)
+    scene = Scene(env=new_env)
+    for statement in statements:
+        scene = scene.apply(statement)
+    return scene
+
+
+def override(scene: Scene, *, bounds=_UNSET, background=_UNSET, settings=None, **values) -> Scene:
+    """The scene with keyword-argument values set (None and unset mean: keep)."""
+    if values.get("width") is not None or values.get("height") is not None:
+        w = values.get("width") or values.get("height")
+        h = values.get("height") or values.get("width")
+        scene = scene.set("size", (w, h))
+    if bounds is not _UNSET:
+        scene = scene.set("bounds", normalise_bounds(bounds))
+    if background is not _UNSET:
+        scene = scene.set("background", background)
+    for name in ("eye", "up", "look_at", "fov", "method", "aa", "front", "back"):
+        if values.get(name) is not None:
+            scene = scene.set(name, values[name])
+    orbit = {k: values[k] for k in ("theta", "phi", "distance") if values.get(k) is not None}
+    if orbit:
+        scene = scene.set("orbit", orbit)
+    if settings:
+        scene = scene.set("set", dict(settings))
+    return scene
+
+
+def normalise_bounds(bounds):
+    """A pair → a cube; three pairs → a box; None → unbounded."""
+    if bounds is None:
+        return None
+    b = np.asarray(bounds, dtype=np.float64)
+    if b.shape == (2,):
+        return ((b[0], b[1]),) * 3
+    if b.shape == (3, 2):
+        return tuple((lo, hi) for lo, hi in b)
+    raise FsurfError(f"bounds must be a pair (lo, hi) or three pairs, got {bounds!r}")
+
+
+def render_scene(scene: Scene, progress: Callable[[float], None] | None = None, parse_s: float = 0.0) -> Render:
+    """March and shade a Scene; the kernel comes from memory or the disk cache when it can."""
+    scene.check()
+    t0 = time.perf_counter()
+    equation = scene.equation
+    names = tuple(sorted(s.name for s in equation.expr.free_symbols if s not in COORDINATES))
+    kernel = compile_surface(equation.expr, names, equation.text)
+    params = kernel.parameter_array(scene.env.parameters)
+    compile_s = time.perf_counter() - t0
+
+    basis = scene.camera.basis()
+    settings = scene.march_settings()
+    w, h = scene.width, scene.height
+    passes = _subpixel_offsets(scene.aa)
+    centre_is_sample = (0.5, 0.5) in passes
+    total_passes = len(passes) + (0 if centre_is_sample else 1)
+    done = 0
+
+    def march_pass(jitter):
+        nonlocal done
+        origins, dirs = cameras.rays(scene.camera, w, h, jitter)
+        report = None if progress is None else (lambda f: progress((done + f) / total_passes))
+        t, grad, evals = march(kernel.surface, params, origins, dirs, scene.bounds, settings, scene.method, report)
+        done += 1
+        return origins, dirs, t, grad, evals
+
+    t1 = time.perf_counter()
+    origins, dirs, t, grad, evals = march_pass((0.5, 0.5))
+    hit = np.isfinite(t)
+    normal = unit_normals(grad)
+    normal[~hit] = np.nan
+    all_evals = [evals]
+    subsamples = []
+    for jitter in passes:
+        if jitter == (0.5, 0.5):
+            subsamples.append((hit, normal, dirs))
+            continue
+        _, sd, st, sg, se = march_pass(jitter)
+        all_evals.append(se)
+        shit = np.isfinite(st)
+        subsamples.append((shit, unit_normals(sg), sd))
+    march_s = time.perf_counter() - t1
+
+    t2 = time.perf_counter()
+    colours = dict(front=scene.front, back=scene.back, background=scene.background)
+    if len(passes) == 1:
+        rgba = shade(hit, normal, dirs, basis, **colours)
+    else:
+        rgba = np.mean([shade(sh, sn, sd, basis, **colours) for sh, sn, sd in subsamples], axis=0, dtype=np.float32)
+    depth = np.where(hit, t, np.inf)
+    with np.errstate(invalid="ignore"):
+        position = origins + depth[..., None] * dirs
+    position[~hit] = np.nan
+    shade_s = time.perf_counter() - t2
+
+    per_ray = np.sum(all_evals, axis=0)
+    in_box = evals > 0
+    stats = {
+        "evals_per_ray_mean": float(per_ray.mean()),
+        "evals_per_ray_max": int(per_ray.max()),
+        "evals_per_box_ray_mean": float(per_ray[in_box].mean()) if in_box.any() else 0.0,
+        "rays": int(per_ray.size * len(all_evals)),
+        "hit_fraction": float(hit.mean()),
+        "parse_s": parse_s,
+        "compile_s": compile_s,
+        "kernel_compile_s": kernel.compile_s if not kernel.cached else 0.0,
+        "kernel_cached": kernel.cached,
+        "march_s": march_s,
+        "shade_s": shade_s,
+        "total_s": parse_s + compile_s + march_s + shade_s,
+        "method": scene.method,
+        "aa": scene.aa,
+    }
+    return Render(depth, position, normal, rgba, origins, dirs, stats, scene, kernel)
+
+
+def _subpixel_offsets(aa: int) -> list[tuple[float, float]]:
+    """Stratified positions inside a pixel for aa×aa supersampling."""
+    steps = [(k + 0.5) / aa for k in range(aa)]
+    return [(a, b) for a in steps for b in steps]
+
+
+def run_script(text: str, source: str = "<script>", default_output=None, on_render=None) -> list:
+    """Run a script's statements in order; each `save` renders the scene so far and writes it.
+
+    With no `save` in the script, the final scene is written to `default_output`.
+    Returns the (path, Render) pairs written.
+    """
+    statements, env = parse(text, Env(), source=source)
+    scene = Scene(env=env)
+    written = []
+    for statement in statements:
+        if isinstance(statement, Save):
+            try:
+                result = render_scene(scene)
+                result.save(statement.path)
+            except FsurfError as err:
+                if err.line is None:
+                    err.line, err.column = statement.line, statement.column
+                raise err.located(text, source) from None
+            written.append((statement.path, result))
+            if on_render:
+                on_render(statement.path, result)
+        else:
+            scene = scene.apply(statement)
+    if not written:
+        if default_output is None:
+            raise FsurfError(f'{source} saves nothing: add a line such as save "out.png", or pass -o FILE')
+        result = render_scene(scene)
+        result.save(default_output)
+        written.append((default_output, result))
+        if on_render:
+            on_render(default_output, result)
+    return written

@@ -1,0 +1,147 @@
+"""statements → a Scene: the surface, its bounds, the camera and the settings.
+
+A Scene is what a script or the REPL builds up one statement at a time and
+what `render` consumes. It is immutable: `apply` returns a new Scene, so a
+statement that fails leaves the old one intact. Step limits and tolerances
+default to fractions of the scene's size (the box diagonal, or the eye's
+distance from the look-at point when unbounded), so the same equation scaled
+by 1e-4 or 1e4 renders the same; `set` overrides them in world units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from fsurf.camera import Camera, Orbit, Pinhole
+from fsurf.errors import FsurfError
+from fsurf.march import METHODS, MarchSettings
+from fsurf.parse import Definition, Env, Equation, Save, Setting
+from fsurf.shade import BACK, FRONT
+
+Bounds = tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | None
+
+# Relative defaults: fractions of the scene size.
+TOL = 1e-9
+MIN_STEP = 1e-5
+MAX_STEP = 1 / 50
+MAX_STEPS = 10_000
+REACH = 10.0  # an unbounded march goes this many scene sizes from the eye
+MAX_PIXELS = 1 << 28  # about 16384², what fits comfortably in memory
+
+
+@dataclass(frozen=True)
+class Scene:
+    env: Env = field(default_factory=Env)
+    equation: Equation | None = None
+    width: int = 512
+    height: int = 512
+    bounds: Bounds = ((-5.0, 5.0),) * 3
+    camera: Camera = field(default_factory=Pinhole)
+    method: str = "robust"
+    aa: int = 1
+    front: tuple[float, float, float] = FRONT
+    back: tuple[float, float, float] = BACK
+    background: tuple[float, float, float] | None = None
+    settings: dict = field(default_factory=dict)  # world-unit overrides: tol, min_step, ...
+
+    def apply(self, statement) -> Scene:
+        """The scene after one statement (definitions are already in the parser's Env)."""
+        if isinstance(statement, Equation):
+            return dataclasses.replace(self, equation=statement)
+        if isinstance(statement, Setting):
+            return self.set(statement.name, statement.value)
+        if isinstance(statement, (Definition, Save)):
+            return self
+        raise TypeError(f"not a statement: {statement!r}")
+
+    def set(self, name: str, value) -> Scene:
+        """One scene setting by its statement name (`size`, `eye`, `orbit`, ...)."""
+        cam = self.camera
+        if name == "size":
+            width, height = value
+            return dataclasses.replace(self, width=int(width), height=int(height))
+        if name == "bounds":
+            return dataclasses.replace(
+                self, bounds=None if value is None else tuple(tuple(map(float, b)) for b in value)
+            )
+        if name in ("eye", "up"):
+            base = (
+                cam
+                if isinstance(cam, Pinhole)
+                else Pinhole(eye=tuple(cam.basis()[0]), look_at=cam.look_at, fov=cam.fov)
+            )
+            return dataclasses.replace(self, camera=dataclasses.replace(base, **{name: tuple(map(float, value))}))
+        if name in ("look_at", "lookat"):
+            return dataclasses.replace(self, camera=dataclasses.replace(cam, look_at=tuple(map(float, value))))
+        if name == "fov":
+            return dataclasses.replace(self, camera=dataclasses.replace(cam, fov=float(value)))
+        if name == "orbit":
+            base = cam if isinstance(cam, Orbit) else Orbit(look_at=cam.look_at, fov=cam.fov)
+            return dataclasses.replace(
+                self, camera=dataclasses.replace(base, **{k: float(v) for k, v in value.items()})
+            )
+        if name == "method":
+            return dataclasses.replace(self, method=value)
+        if name in ("front", "back", "background"):
+            return dataclasses.replace(self, **{name: None if value is None else tuple(map(float, value))})
+        if name == "aa":
+            return dataclasses.replace(self, aa=int(value))
+        if name == "set":
+            return dataclasses.replace(self, settings={**self.settings, **value})
+        raise FsurfError(f"unknown setting '{name}'")
+
+    def check(self) -> None:
+        """Refuse settings that cannot render, with one clear sentence each."""
+        if self.equation is None:
+            raise FsurfError("there is no equation to render yet")
+        if self.width < 1 or self.height < 1 or self.width * self.height > MAX_PIXELS:
+            raise FsurfError(f"image size {self.width}x{self.height} is out of range (1 to about 16384x16384)")
+        if self.method not in METHODS:
+            raise FsurfError(f"unknown method '{self.method}' (one of {', '.join(METHODS)})")
+        if not 1 <= self.aa <= 8:
+            raise FsurfError(f"aa must be a whole number from 1 to 8, got {self.aa}")
+        if self.bounds is not None:
+            for axis, (lo, hi) in zip("xyz", self.bounds, strict=True):
+                if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                    raise FsurfError(f"bounds need min < max, got {lo:g}:{hi:g} for {axis}")
+        if not 0 < self.camera.fov < 180:
+            raise FsurfError(f"the field of view must be between 0 and 180 degrees, got {self.camera.fov:g}")
+        self.camera.basis()  # raises for an eye at the look-at point
+
+    def size(self) -> float:
+        """The scene's length scale: the box diagonal, or the eye's distance to what it looks at."""
+        if self.bounds is not None:
+            return math.sqrt(sum((hi - lo) ** 2 for lo, hi in self.bounds))
+        eye = self.camera.basis()[0]
+        return max(math.dist(eye, self.camera.look_at), 1e-300)
+
+    def march_settings(self) -> MarchSettings:
+        s = self.size()
+        o = self.settings
+        return MarchSettings(
+            min_step=float(o.get("min_step", MIN_STEP * s)),
+            max_step=float(o.get("max_step", MAX_STEP * s)),
+            tol=float(o.get("tol", TOL * s)),
+            max_steps=int(o.get("max_steps", MAX_STEPS)),
+            max_distance=float(o.get("max_distance", REACH * s)),
+        )
+
+    def describe(self) -> str:
+        """The scene as statements of the language (what `:show` prints)."""
+        lines = []
+        if self.equation is not None:
+            lines.append(self.equation.text)
+        lines.append(f"size {self.width}x{self.height}")
+        if self.bounds is None:
+            lines.append("bounds none")
+        else:
+            lines.append("bounds " + ", ".join(f"{lo:g}:{hi:g}" for lo, hi in self.bounds))
+        lines.append(self.camera.describe())
+        lines.append(f"method {self.method}")
+        if self.aa > 1:
+            lines.append(f"aa {self.aa}")
+        if self.settings:
+            lines.append("set " + ", ".join(f"{k}={v:g}" for k, v in self.settings.items()))
+        return "\n".join(lines)
