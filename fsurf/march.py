@@ -178,28 +178,28 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
         evals += 1
         okn = _finite(fn)
 
-        # -- entering or leaving the region where F is defined: find the edge
+        # -- the pair of samples to examine: (t, tb); tb is tn unless F stops being defined before it
+        tb, fb, bx, by, bz, gb = tn, fn, nx, ny, nz, gn
         if ok != okn:
             te, e = _edge(surface, ox, oy, oz, dx, dy, dz, p, tn if okn else t, t if okn else tn, tol)
             fe, ex, ey, ez, ge = _at(surface, ox, oy, oz, dx, dy, dz, te, p)
             evals += e + 1
-            if okn:  # entering: continue from the edge
+            if okn:  # entering the defined region: carry on from its edge
                 t, f, gx, gy, gz, g, ok = te, fe, ex, ey, ez, ge, True
                 if f == 0.0:
                     return t, gx, gy, gz, evals
                 continue
-            # leaving: the edge point is the last sample before the gap
-            tn, fn, nx, ny, nz, gn, okn = te, fe, ex, ey, ez, ge, True
+            # leaving it: examine the stretch up to the edge, then carry on from tn in the gap
+            tb, fb, bx, by, bz, gb = te, fe, ex, ey, ez, ge
 
-        if ok and okn:
-            if fn == 0.0:
-                return tn, nx, ny, nz, evals
-            lo, flo, glo = t, f, g
-            hi, fhi, ghi = tn, fn, gn
-            crossed = (f < 0.0) != (fn < 0.0)
+        if ok:
+            if fb == 0.0:
+                return tb, bx, by, bz, evals
+            hi, fhi, ghi = tb, fb, gb
+            crossed = (f < 0.0) != (fb < 0.0)
             # -- |F| dipped towards zero and turned back: look inside the dip
-            if not crossed and (f < 0.0) == (g > 0.0) and (fn < 0.0) == (gn < 0.0):
-                a, b = t, tn
+            if not crossed and (f < 0.0) == (g > 0.0) and (fb < 0.0) == (gb < 0.0):
+                a, b = t, tb
                 for _ in range(DIP_ITERS):
                     m = 0.5 * (a + b)
                     fm, mx, my, mz, gm = _at(surface, ox, oy, oz, dx, dy, dz, m, p)
@@ -214,12 +214,12 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
                         b = m  # |F| already rising at m: the dip is before it
                     else:
                         a = m
-                    if b - a < max(tol, 1e-4 * (tn - t)):
+                    if b - a < max(tol, 1e-4 * (tb - t)):
                         break
             if crossed:
-                r, fr, rx, ry, rz, e = _refine(surface, ox, oy, oz, dx, dy, dz, p, lo, flo, glo, hi, fhi, ghi, tol)
+                r, fr, rx, ry, rz, e = _refine(surface, ox, oy, oz, dx, dy, dz, p, t, f, g, hi, fhi, ghi, tol)
                 evals += e
-                if abs(fr) <= min(abs(flo), abs(fhi)):
+                if abs(fr) <= min(abs(f), abs(fhi)):
                     return r, rx, ry, rz, evals
                 # |F| grew on the way in: a pole such as 1/x, not a surface
         t, f, gx, gy, gz, g, ok = tn, fn, nx, ny, nz, gn, okn
@@ -294,7 +294,7 @@ def _march_rays(surface, method, origins, directions, box, params, settings, t_o
 
 
 @functools.cache
-def _compiled() -> Callable:
+def load() -> Callable:
     """The parallel entry point, compiled (or loaded from numba's cache) on first use."""
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
     signature = types.void(
@@ -330,7 +330,7 @@ def march(
     Rays go to the compiled marcher in chunks, so Ctrl-C (KeyboardInterrupt)
     stops a render between chunks and `progress` hears the fraction done.
     """
-    entry = _compiled()
+    entry = load()
     shape = origins.shape[:-1]
     o = np.ascontiguousarray(origins.reshape(-1, 3), dtype=np.float64)
     d = np.ascontiguousarray(directions.reshape(-1, 3), dtype=np.float64)

@@ -18,6 +18,7 @@ from fsurf import __version__
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
 from fsurf.kernel import Kernel, compile_surface
+from fsurf.march import load as load_marcher
 from fsurf.march import march
 from fsurf.parse import Env, Save, parse
 from fsurf.scene import Scene
@@ -179,6 +180,7 @@ def render_scene(scene: Scene, progress: Callable[[float], None] | None = None, 
     names = tuple(sorted(s.name for s in equation.expr.free_symbols if s not in COORDINATES))
     kernel = compile_surface(equation.expr, names, equation.text)
     params = kernel.parameter_array(scene.env.parameters)
+    load_marcher()  # compiled once per machine, then loaded from numba's cache
     compile_s = time.perf_counter() - t0
 
     basis = scene.camera.basis()
@@ -259,8 +261,8 @@ def run_script(text: str, source: str = "<script>", default_output=None, on_rend
     With no `save` in the script, the final scene is written to `default_output`.
     Returns the (path, Render) pairs written.
     """
-    statements, env = parse(text, Env(), source=source)
-    scene = Scene(env=env)
+    statements, _ = parse(text, Env(), source=source)
+    scene = Scene()
     written = []
     for statement in statements:
         if isinstance(statement, Save):

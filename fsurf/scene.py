@@ -47,12 +47,18 @@ class Scene:
     settings: dict = field(default_factory=dict)  # world-unit overrides: tol, min_step, ...
 
     def apply(self, statement) -> Scene:
-        """The scene after one statement (definitions are already in the parser's Env)."""
+        """The scene after one statement, applied in order as a script runs."""
         if isinstance(statement, Equation):
             return dataclasses.replace(self, equation=statement)
         if isinstance(statement, Setting):
             return self.set(statement.name, statement.value)
-        if isinstance(statement, (Definition, Save)):
+        if isinstance(statement, Definition):
+            # expressions and functions were substituted by the parser; a parameter's
+            # value is read at render time, so it takes effect from here on
+            if statement.kind == "parameter":
+                return dataclasses.replace(self, env=self.env.with_parameter(statement.name, statement.value))
+            return self
+        if isinstance(statement, Save):
             return self
         raise TypeError(f"not a statement: {statement!r}")
 

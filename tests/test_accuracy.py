@@ -113,3 +113,20 @@ def test_unbounded_sphere_and_a_camera_inside_the_surface():
     # from inside a sphere of radius 2, every ray hits it
     assert r.hit.all()
     assert np.allclose(np.linalg.norm(r.position, axis=-1), 2, atol=1e-9)
+
+
+def test_surface_ending_at_the_edge_of_its_domain():
+    """z = sqrt(1 - x² - y²) is undefined outside a cylinder: the upper unit hemisphere, exactly."""
+    r = fsurf.render("sqrt(1 - x^2 - y^2) = z", width=96, height=96, bounds=BOX, eye=(2.5, 1.0, 3.0))
+    o, d = r.origins, r.directions
+    b = np.einsum("...i,...i", o, d)
+    disc = b**2 - (np.einsum("...i,...i", o, o) - 1)
+    with np.errstate(invalid="ignore"):
+        roots = np.stack([-b - np.sqrt(disc), -b + np.sqrt(disc)])
+    z = o[..., 2] + roots * d[..., 2]
+    exact = np.where(np.isfinite(roots) & (z >= 0), roots, np.inf).min(axis=0)
+    both = r.hit & np.isfinite(exact)
+    assert both.sum() > 500
+    assert np.abs(r.depth[both] - exact[both]).max() < 1e-6 * SCENE
+    assert (r.hit != np.isfinite(exact)).mean() < 0.002  # only rays grazing the rim
+    assert r.stats["evals_per_ray_max"] < 1000  # no ray ran to the step cap in the undefined region
