@@ -3,9 +3,24 @@
 Compiled kernels are shared: the marcher is compiled once per machine
 (numba's cache) and each equation once per process (fsurf.kernel's memory),
 so tests render the same few equations freely. Numba is pinned to a generic
-CPU so images agree between machines.
+x86-64 CPU so that golden images agree between machines.
 """
 
 import os
 
+import pytest
+
 os.environ.setdefault("NUMBA_CPU_NAME", "generic")
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--update-golden",
+        action="store_true",
+        help="rewrite tests/golden/ from the current renderer (after an intended change; look at the images first)",
+    )
+
+
+@pytest.fixture
+def update_golden(request) -> bool:
+    return request.config.getoption("--update-golden")
