@@ -45,6 +45,7 @@ OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it
 REFINE_ITERS = 100  # safeguarded Newton/bisection iterations on a bracket
 EDGE_ITERS = 64  # bisection iterations to find where F stops being defined
 DIP_ITERS = 40  # bisection iterations to find a local minimum of |F| between samples
+TOUCH = 4.0  # a dip bottom within 4× what a double root leaves at the bracket's width touches
 CHUNK_RAYS = 16384  # rays per compiled call: Ctrl-C and progress are checked between calls
 
 _surface_type = types.FunctionType(
@@ -160,6 +161,49 @@ def _edge(surface, ox, oy, oz, dx, dy, dz, p, good, bad, tol):
     return good, evals
 
 
+_DIP_NOTHING, _DIP_CROSSES, _DIP_TOUCHES = 0, 1, 2
+
+
+@_jit
+def _dip(surface, ox, oy, oz, dx, dy, dz, p, ta, fa, tb, fb, tol):
+    """Look inside a dip of |F| between two samples of the same sign.
+
+    Bisection on the directional derivative walks down to the bottom of the
+    dip. If F changes sign on the way, that is a crossing (the sample where it
+    did is returned). If the bottom is as close to zero as a double root
+    f ≈ A (t − r)² would be at the bracket's resolution, it is pinned down to
+    `tol` and checked again: a tangential touch or an even-multiplicity root.
+    """
+    a, b = ta, tb
+    coarse = max(tol, 1e-4 * (tb - ta))
+    fm, mx, my, mz, gm = math.nan, math.nan, math.nan, math.nan, math.nan
+    m = 0.5 * (a + b)
+    evals = 0
+    for stage in range(2):
+        for _ in range(DIP_ITERS * (stage + 1)):
+            m = 0.5 * (a + b)
+            fm, mx, my, mz, gm = _at(surface, ox, oy, oz, dx, dy, dz, m, p)
+            evals += 1
+            if not _finite(fm):
+                return _DIP_NOTHING, m, fm, mx, my, mz, gm, evals
+            if (fm < 0.0) != (fa < 0.0):
+                return _DIP_CROSSES, m, fm, mx, my, mz, gm, evals
+            if (gm < 0.0) == (fa < 0.0):
+                b = m  # |F| already rising at m: the bottom is before it
+            else:
+                a = m
+            if b - a < (coarse if stage == 0 else tol):
+                break
+        # the curvature of |F| from the far end, and what a double root would leave at this width
+        far = max(m - ta, tb - m)
+        curvature = (max(abs(fa), abs(fb)) - abs(fm)) / (far * far)
+        if not abs(fm) <= TOUCH * curvature * (b - a) ** 2:
+            return _DIP_NOTHING, m, fm, mx, my, mz, gm, evals
+    # ∇F vanishes at a double root itself; its direction next to it is the normal
+    _, mx, my, mz, _ = _at(surface, ox, oy, oz, dx, dy, dz, a, p)
+    return _DIP_TOUCHES, m, fm, mx, my, mz, gm, evals + 1
+
+
 @_jit
 def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol, max_steps):
     t = t0
@@ -168,11 +212,19 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
     ok = _finite(f)
     if ok and f == 0.0:
         return t, gx, gy, gz, evals
+    pole, creep = -math.inf, max_step  # steps stay below `creep` while short of a known pole
+    fp, gp = math.nan, math.nan  # the previous sample's F and ∇F·d
     while evals < max_steps and t < t1:
-        # -- step: Newton's distance to the root when heading towards one, else the largest step
-        step = max_step
+        # -- step: Newton's distance to the root when heading towards one, else the largest
+        # step; but when |F| grows ever faster (|∇F·d / F| rising, as towards a pole of 1/x)
+        # no further than |F / ∇F·d|, the distance to the blow-up, so a root just past it
+        # is not stepped over together with the pole
+        largest = creep if t < pole else max_step
+        step = largest
         if ok and f * g < 0.0:
-            step = min(max_step, max(min_step, -f / g * OVERSHOOT))
+            step = min(largest, max(min_step, -f / g * OVERSHOOT))
+        elif ok and f * g > 0.0 and abs(g * fp) > abs(gp * f):
+            step = min(largest, max(min_step, f / g))
         tn = min(t + step, t1)
         fn, nx, ny, nz, gn = _at(surface, ox, oy, oz, dx, dy, dz, tn, p)
         evals += 1
@@ -199,29 +251,32 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
             crossed = (f < 0.0) != (fb < 0.0)
             # -- |F| dipped towards zero and turned back: look inside the dip
             if not crossed and (f < 0.0) == (g > 0.0) and (fb < 0.0) == (gb < 0.0):
-                a, b = t, tb
-                for _ in range(DIP_ITERS):
-                    m = 0.5 * (a + b)
-                    fm, mx, my, mz, gm = _at(surface, ox, oy, oz, dx, dy, dz, m, p)
-                    evals += 1
-                    if not _finite(fm):
-                        break
-                    if (fm < 0.0) != (f < 0.0):
-                        hi, fhi, ghi = m, fm, gm
-                        crossed = True
-                        break
-                    if (gm < 0.0) == (f < 0.0):
-                        b = m  # |F| already rising at m: the dip is before it
-                    else:
-                        a = m
-                    if b - a < max(tol, 1e-4 * (tb - t)):
-                        break
+                kind, tm, fm, mx, my, mz, gm, e = _dip(surface, ox, oy, oz, dx, dy, dz, p, t, f, tb, fb, tol)
+                evals += e
+                if kind == _DIP_CROSSES:
+                    hi, fhi, ghi = tm, fm, gm
+                    crossed = True
+                elif kind == _DIP_TOUCHES:
+                    return tm, mx, my, mz, evals
             if crossed:
                 r, fr, rx, ry, rz, e = _refine(surface, ox, oy, oz, dx, dy, dz, p, t, f, g, hi, fhi, ghi, tol)
                 evals += e
                 if abs(fr) <= min(abs(f), abs(fhi)):
                     return r, rx, ry, rz, evals
-                # |F| grew on the way in: a pole such as 1/x, not a surface
+                # |F| grew on the way in: a pole such as 1/x, not a surface. Roots may hide
+                # on either side of it within this step: march up to it again in small
+                # steps, and once it is met again, step just past it.
+                if not (t < pole and abs(r - pole) < creep) and r - t > 8.0 * tol:
+                    pole, creep = r, max(min_step, (r - t) / 8.0)
+                    continue
+                pole = -math.inf
+                tp = r + max(tol, 1e-6 * (hi - t))
+                if tp < tn:
+                    f, gx, gy, gz, g = _at(surface, ox, oy, oz, dx, dy, dz, tp, p)
+                    t, ok = tp, _finite(f)
+                    evals += 1
+                    continue
+        fp, gp = f, g
         t, f, gx, gy, gz, g, ok = tn, fn, nx, ny, nz, gn, okn
     return math.inf, math.nan, math.nan, math.nan, evals
 
