@@ -316,7 +316,16 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
         folder = cache_dir() / "kernels"
         path = folder / f"k_{digest}.py"
         _write_source(folder, path, source)
-        module = _import(f"fsurf_kernel_{digest}", path)
+        try:
+            module = _import(f"fsurf_kernel_{digest}", path)
+        except Exception:
+            # a corrupted or truncated cache entry (numba's index or data, or the
+            # source): throw this kernel's entries away and compile it afresh
+            for stale in (folder / "__pycache__").glob(f"k_{digest}.*"):
+                stale.unlink(missing_ok=True)
+            path.unlink(missing_ok=True)
+            _write_source(folder, path, source)
+            module = _import(f"fsurf_kernel_{digest}", path)
         surface = module.surface
         cached = sum(surface.stats.cache_hits.values()) > 0
         if not cached:

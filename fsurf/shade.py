@@ -28,10 +28,14 @@ BACK = (0.30, 0.55, 0.95)  # sRGB: cool blue
 
 
 def unit_normals(grad: np.ndarray) -> np.ndarray:
-    """∇F / |∇F|; NaN where there is no hit or the gradient vanishes."""
-    length = np.linalg.norm(grad, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n = grad / length
+    """∇F / |∇F|; NaN where there is no hit or the gradient vanishes.
+
+    The gradient is first divided by its largest component, so |∇F| of 1e200
+    (huge coefficients) neither overflows nor underflows on the way.
+    """
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        scaled = grad / np.abs(grad).max(axis=-1, keepdims=True)
+        n = scaled / np.linalg.norm(scaled, axis=-1, keepdims=True)
     n[~np.isfinite(n).all(axis=-1)] = np.nan
     return n
 

@@ -1,0 +1,27 @@
+"""Shared helpers of the stress suite: ugly equations and bad input, checked as a user would."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/exact.py
+
+
+def distance_to_surface(r) -> np.ndarray:
+    """|F| / |∇F| at every hit: a first-order distance from the hit point to the surface."""
+    pts = r.position[r.hit]
+    p = r.kernel.parameter_array(r.scene.env.parameters)
+    out = np.empty(len(pts))
+    for i, (x, y, z) in enumerate(pts):
+        f, fx, fy, fz = r.kernel.surface(x, y, z, p)
+        out[i] = abs(f) / max(np.sqrt(fx * fx + fy * fy + fz * fz), 1e-300)
+    return out
+
+
+def isolated(mask: np.ndarray) -> int:
+    """Pixels whose hit/miss differs from all four neighbours: speckle."""
+    m = mask.astype(int)
+    core = m[1:-1, 1:-1]
+    neighbours = m[:-2, 1:-1] + m[2:, 1:-1] + m[1:-1, :-2] + m[1:-1, 2:]
+    return int(((core == 1) & (neighbours == 0)).sum() + ((core == 0) & (neighbours == 4)).sum())

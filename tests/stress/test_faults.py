@@ -1,0 +1,88 @@
+"""Faults a user meets: Ctrl-C mid-render, a damaged kernel cache, two processes compiling at once."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+EQUATION = "x^2 + y^2 + z^2 + 0.3 sin(7x) sin(7y) = 1.0625"
+
+
+def fsurf(*args, env):
+    return subprocess.run([sys.executable, "-m", "fsurf", *args], capture_output=True, text=True, env=env, timeout=300)
+
+
+def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path):
+    out = tmp_path / "big.png"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fsurf",
+            "render",
+            "sin(x) sin(y) sin(z) = -0.1",
+            "--size",
+            "2000x2000",
+            "--aa",
+            "3",
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(6)  # well into the march (ten passes of 4 million rays take half a minute)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert "Traceback" not in stderr and "interrupted" in stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_damaged_kernel_cache_is_rebuilt(tmp_path):
+    env = {**os.environ, "FSURF_CACHE_DIR": str(tmp_path)}
+    args = ("render", EQUATION, "--size", "8x8", "-o", str(tmp_path / "a.png"), "--stats")
+    assert fsurf(*args, env=env).returncode == 0
+    entries = list((tmp_path / "kernels" / "__pycache__").iterdir())
+    assert entries
+    for entry in entries:  # truncate numba's index and data
+        entry.write_bytes(entry.read_bytes()[:20])
+    r = fsurf(*args, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "kernel compiled" in r.stdout  # detected, recompiled, replaced
+    r = fsurf(*args, env=env)
+    assert "kernel from cache" in r.stdout
+    (source,) = (tmp_path / "kernels").glob("k_*.py")
+    source.write_text(source.read_text()[:50])  # a truncated source file
+    r = fsurf(*args, env=env)
+    assert r.returncode == 0, r.stderr
+
+
+def test_two_processes_compiling_the_same_equation_at_once(tmp_path):
+    env = {**os.environ, "FSURF_CACHE_DIR": str(tmp_path)}
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "fsurf",
+                "render",
+                EQUATION + " + 0.001",
+                "--size",
+                "8x8",
+                "-o",
+                str(tmp_path / f"{i}.png"),
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    assert (tmp_path / "0.png").exists() and (tmp_path / "1.png").exists()
