@@ -4,6 +4,8 @@
                  [--look-at 0,0,0] [--up 0,1,0] [--fov 40] [--theta 30 --phi -20 --distance 20]
                  [--method robust|newton|monotone] [--aa N] [--set tol=1e-9] [--stats] [--show-code]
     fsurf run scene.fsurf [-o out.png] [--stats]
+    fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
+    fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling] [--csv FILE] [--plot FILE.png]
 
 Scene options are read by the language's own grammar (`--eye` becomes the
 statement `eye ...`), so they accept the same constant expressions
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from fsurf.errors import FsurfError
 
@@ -74,6 +77,25 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("script")
     run.add_argument("-o", "--output", help="where to write the final scene when the script has no save")
     run.add_argument("--stats", action="store_true")
+
+    repl = sub.add_parser("repl", help="the interactive shell (also: fsurf with no arguments on a terminal)")
+    repl.add_argument("script", nargs="?", help="a .fsurf script to run first")
+    repl.add_argument("-o", "--output", help="also write every render to this file ({n} numbers them)")
+    repl.add_argument("--images", choices=("auto", "kitty", "iterm", "blocks", "off"), default="auto")
+    repl.add_argument("--no-preview", action="store_true", help="skip the quick low-resolution preview")
+
+    gallery = sub.add_parser("gallery", help="render gallery/*.fsurf and write the gallery index")
+    gallery.add_argument("folder", nargs="?", help="a folder of .fsurf scripts (default: the project's gallery/)")
+    gallery.add_argument("--force", action="store_true", help="render every scene, changed or not")
+    gallery.add_argument("--jobs", type=int, help="worker processes (default: one per core)")
+
+    try:  # the benchmarks ship beside fsurf (the `bench` package); their parts load only when run
+        from bench.runner import add_arguments as add_bench_arguments
+    except ImportError:
+        add_bench_arguments = None
+    if add_bench_arguments is not None:
+        bench = sub.add_parser("bench", help="benchmarks: the paper's table, time against error, baselines")
+        add_bench_arguments(bench)
     return parser
 
 
@@ -108,6 +130,7 @@ def _render(args) -> int:
     from fsurf.parse import parse
     from fsurf.render import render_scene, scene_from_text
 
+    start = time.perf_counter()
     scene = scene_from_text(args.equation)
     options = _scene_statements(args)
     if options:  # applied after the equation's own statements, so they win
@@ -121,7 +144,7 @@ def _render(args) -> int:
             return 0
     if not args.output:
         raise FsurfError("say where to write the image with -o FILE (e.g. -o out.png)")
-    result = render_scene(scene)
+    result = render_scene(scene, parse_s=time.perf_counter() - start)
     result.save(args.output)
     if args.stats:
         _print_stats(result.stats)
@@ -164,6 +187,21 @@ def main(argv: list[str] | None = None) -> int:
             return _render(args)
         if args.command == "run":
             return _run(args)
+        if args.command == "bench":
+            from bench.runner import from_args
+
+            return from_args(args)
+        if args.command == "gallery":
+            from fsurf import gallery
+
+            rendered = gallery.build(args.folder, force=args.force, jobs=args.jobs)
+            print(f"{len(rendered)} scene(s) rendered; the others were up to date")
+            return 0
+        if args.command == "repl" or (args.command is None and sys.stdin.isatty() and sys.stdout.isatty()):
+            from fsurf import repl
+
+            options = dict(output=getattr(args, "output", None), images=getattr(args, "images", None))
+            return repl.run(getattr(args, "script", None), preview=not getattr(args, "no_preview", False), **options)
         parser.print_help()
         return 0
     except FsurfError as err:

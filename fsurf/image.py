@@ -447,6 +447,24 @@ def _buffer(pixels: np.ndarray):
 # --- terminal preview -------------------------------------------------------
 
 
+def encode(rgba, ext: str = ".png") -> bytes:
+    """A render as the bytes of an image file, encoded in memory (on Linux; elsewhere via a temporary file).
+
+    For the terminal graphics protocols (kitty, iTerm2), which take a PNG.
+    `ext` picks the format as `write` does; colour conventions are the same.
+    """
+    fmt = _format_of("image" + ext)
+    rgba = np.asarray(rgba, dtype=np.float32)
+    pixels, channels = _display_pixels(rgba, fmt) if fmt != "openexr" else _exr_pixels(rgba, None, None, None)
+    with _scratch_file() as scratch:
+        try:
+            _oiio_write(scratch, fmt, pixels, channels, {})
+        except _OIIOError as err:
+            raise FsurfError(f"cannot encode the image as {ext}: {err}") from None
+        with open(scratch, "rb") as fh:
+            return fh.read()
+
+
 def terminal_preview(rgba, columns: int, rows: int) -> str:
     """Draw an image as text: ▀ characters with 24-bit ANSI colours.
 
