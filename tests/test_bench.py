@@ -1,0 +1,78 @@
+"""The benchmark suite's smoke test: `fsurf bench --quick` runs, and its errors stay within what it claims.
+
+It never asserts a time: the machine is shared and noisy. It checks that
+every part produced its table (or said why it skipped), that each point of
+the time-against-error sweep meets the depth error it claims, that the
+paper's algorithm in NumPy renders the same eggcrate as fsurf's `monotone`
+method, that a finer marching-cubes grid is more accurate, and that the
+CSV, plot and Markdown are written.
+"""
+
+import importlib.util
+
+import pytest
+
+from bench import report, runner
+
+
+@pytest.fixture(scope="module")
+def results():
+    return runner.run(quick=True, log=lambda *args: None)
+
+
+def rows(results, part):
+    return [row for table in results[part] for row in table.rows]
+
+
+def test_every_part_reports(results):
+    assert list(results) == list(runner.PARTS)
+    for part, tables in results.items():
+        for table in tables:
+            assert table.rows or table.skipped, f"{part}: '{table.title}' has no rows and no reason"
+            assert table.title in report.text(table)
+
+
+def test_each_point_meets_the_error_it_claims(results):
+    points = rows(results, "pareto")
+    assert points
+    claimed = [p for p in points if p["claim"] is not None]
+    assert claimed
+    for p in claimed:
+        assert p["within"] == "yes", f"{p['scene']} {p['method']} {p['point']}: median {p['err_median']:.2g}"
+    for p in points:
+        if p["method"] == "robust" and p["point"] == "default":
+            assert p["err_max"] < 1e-6 and p["mismatch"] < 0.01, p
+
+
+def test_the_paper_baseline_renders_the_same_scene(results):
+    for row in rows(results, "paper"):
+        if isinstance(row.get("fsurf_s"), float) and row["scene"].startswith("eggcrate"):
+            assert row["same_hits"] > 0.99, row
+
+
+@pytest.mark.skipif(importlib.util.find_spec("skimage") is None, reason="needs fsurf[bench]")
+def test_a_finer_mesh_is_more_accurate(results):
+    by_scene = {}
+    for row in rows(results, "mesh"):
+        by_scene.setdefault(row["scene"], []).append(row)
+    assert by_scene
+    for scene, grid_rows in by_scene.items():
+        grid_rows.sort(key=lambda r: r["grid"])
+        assert grid_rows[-1]["err_median"] < grid_rows[0]["err_median"], scene
+
+
+def test_latency_rerender_does_not_recompile(results):
+    rerender = [r for r in rows(results, "latency") if r["what"].startswith("re-render")]
+    assert rerender and rerender[0]["recompiles"] == 0
+
+
+def test_outputs_are_written(results, tmp_path):
+    tables = [(name, t) for name, ts in results.items() for t in ts]
+    report.write_csv(tables, tmp_path / "bench.csv")
+    assert (tmp_path / "bench.csv").read_text().startswith("part,table,")
+    plot = tmp_path / "pareto.png"
+    drew = report.plot_pareto(runner.plot_points(results), plot)
+    assert drew == plot.exists()
+    runner.write_markdown(results, tmp_path / "RESULTS.md", plot if drew else None, quick=True, seconds=1.0)
+    text = (tmp_path / "RESULTS.md").read_text()
+    assert "## 2. Time against error" in text and "Machine:" in text
