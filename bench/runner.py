@@ -23,6 +23,7 @@ MODULES = {
     "mesh": "bench.mesh",
     "latency": "bench.latency",
     "scaling": "bench.scaling",
+    "stress": "bench.stress",  # not in a default run: `--stress`
 }
 HERE = Path(__file__).resolve().parent
 
@@ -110,6 +111,7 @@ def write_markdown(results: dict, path: Path, plot: Path | None, quick: bool, se
         "mesh": "## 3. The mesh baseline",
         "latency": "## 4. Latency",
         "scaling": "## 5. Scaling",
+        "stress": "## Stress cases",
     }
     for name, tables in results.items():
         lines += [titles[name], ""]
@@ -134,15 +136,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--csv", metavar="FILE", help="every row of every table as CSV")
     parser.add_argument("--plot", metavar="FILE.png", help="the Pareto plot (needs matplotlib)")
     parser.add_argument("--results", metavar="FILE.md", help="write the tables as Markdown (a full run: RESULTS.md)")
+    parser.add_argument("--stress", action="store_true", help="the stress cases' costs and miss rates (alone)")
 
 
 def from_args(args) -> int:
     from bench import report
 
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
-    unknown = [p for p in parts if p not in PARTS]
+    if args.stress:
+        parts = ["stress"]
+    unknown = [p for p in parts if p not in MODULES]
     if unknown:
-        print(f"error: unknown part '{unknown[0]}' (one of {', '.join(PARTS)})")
+        print(f"error: unknown part '{unknown[0]}' (one of {', '.join(MODULES)})")
         return 2
     complete = not args.quick and parts == list(PARTS)
     results_path = Path(args.results) if args.results else (HERE / "RESULTS.md" if complete else None)

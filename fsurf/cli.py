@@ -4,6 +4,7 @@
                  [--look-at 0,0,0] [--up 0,1,0] [--fov 40] [--theta 30 --phi -20 --distance 20]
                  [--method robust|newton|monotone] [--aa N] [--set tol=1e-9] [--stats] [--show-code]
     fsurf run scene.fsurf [-o out.png] [--stats]
+    fsurf sample "EXPRESSION" --grid 32 [--bounds -1:1] [--periodic] -o data.npz
     fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
     fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling] [--csv FILE] [--plot FILE.png]
 
@@ -77,6 +78,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("script")
     run.add_argument("-o", "--output", help="where to write the final scene when the script has no save")
     run.add_argument("--stats", action="store_true")
+
+    sample = sub.add_parser("sample", help="sample an expression on a grid: a data file for fourier(...)")
+    sample.add_argument("expression", help='e.g. "abs(x) + abs(y) + abs(z) - 1" (definitions may precede it, with ;)')
+    sample.add_argument("--grid", required=True, metavar="N", help="samples per axis: 32, or 32x32x16")
+    sample.add_argument("--bounds", metavar="LO:HI", help="the box the samples span: -1:1 or -1:1,-1:1,0:2")
+    sample.add_argument("--periodic", action="store_true", help="N samples per period (the far face left out)")
+    sample.add_argument("-o", "--output", required=True, help=".npz (data, box, periodic) or .npy (the array only)")
 
     repl = sub.add_parser("repl", help="the interactive shell (also: fsurf with no arguments on a terminal)")
     repl.add_argument("script", nargs="?", help="a .fsurf script to run first")
@@ -162,6 +170,26 @@ def render_source(scene) -> str:
     return generate_source(scene.equation.expr, names, scene.equation.text)[0]
 
 
+def _sample(args) -> int:
+    import re
+
+    from fsurf import fourier
+    from fsurf.parse import parse
+    from fsurf.render import sample, scene_from_text
+
+    parts = re.split(r"\s*[x,]\s*", args.grid.strip())
+    if len(parts) not in (1, 3) or not all(p.isdigit() for p in parts):
+        raise FsurfError(f"--grid takes N or NxNxN (whole numbers), got '{args.grid}'")
+    scene = scene_from_text(args.expression)
+    if args.bounds is not None:
+        (statement,) = parse(f"bounds {args.bounds}", scene.env, source="--bounds")[0]
+        scene = scene.apply(statement)
+    data, box = sample(scene, [int(p) for p in parts], periodic=args.periodic)
+    fourier.save(args.output, data, box, args.periodic)
+    print(f"wrote {args.output}: {' x '.join(map(str, data.shape))} samples of {scene.equation.text}")
+    return 0
+
+
 def _run(args) -> int:
     from pathlib import Path
 
@@ -189,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
             return _render(args)
         if args.command == "run":
             return _run(args)
+        if args.command == "sample":
+            return _sample(args)
         if args.command == "bench":
             from bench.runner import from_args
 

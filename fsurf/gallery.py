@@ -65,10 +65,39 @@ def description(text: str) -> str:
     return " ".join(lines)
 
 
+def make_data(script: Path) -> None:
+    """Run the script's `# data: fsurf sample ...` lines whose output file is missing.
+
+    The gallery's data files are made by commands anyone can rerun, from the
+    script's own folder, never checked in by hand.
+    """
+    import shlex
+
+    from fsurf import cli
+    from fsurf.errors import FsurfError
+
+    for line in script.read_text().splitlines():
+        if not line.startswith("# data: fsurf sample "):
+            continue
+        args = shlex.split(line[len("# data: fsurf ") :])
+        output = script.parent / args[args.index("-o") + 1]
+        if output.exists():
+            continue
+        output.parent.mkdir(parents=True, exist_ok=True)
+        cwd = os.getcwd()
+        os.chdir(script.parent)
+        try:
+            if cli.main(args) != 0:
+                raise FsurfError(f"{script.name}: '{line[8:]}' failed")
+        finally:
+            os.chdir(cwd)
+
+
 def render_script(script: Path, output: Path, size: tuple[int, int] | None = None) -> Entry:
     """Render the final scene of one script to `output` (its `save` statements are ignored)."""
     from fsurf.render import render_scene, scene_from_text
 
+    make_data(script)
     text = script.read_text()
     cwd = os.getcwd()
     os.chdir(script.parent)  # data files are named relative to the script
@@ -108,6 +137,8 @@ def build(folder: Path | None = None, *, force: bool = False, jobs: int | None =
     images.mkdir(exist_ok=True)
     manifest_path = images / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    for script in scripts:
+        make_data(script)  # before the keys: they hash the data
     todo = [
         s
         for s in scripts

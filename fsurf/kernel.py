@@ -10,7 +10,10 @@ same equation in a new process loads in milliseconds instead of compiling.
 Every kernel has the same numba signature, `SURFACE_SIGNATURE`, so the
 marchers take it as a first-class function and are compiled once for all
 equations. Parameters (`a := 0.3`) are read from the array `p`, which makes
-them runtime arguments: a new value never recompiles anything.
+them runtime arguments: a new value never recompiles anything. Fourier terms
+(`fourier("a.npy")`) are data in `p` too: after the parameters come one offset
+per term, then each term's block; the source calls `fsurf.fourier.fourier_eval`
+once per distinct term and point, so new data never recompiles a kernel.
 """
 
 from __future__ import annotations
@@ -22,12 +25,13 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import sympy
 
+from fsurf import fourier
 from fsurf.errors import FsurfError
 from fsurf.symbols import COORDINATES, Cbrt
 
@@ -52,13 +56,20 @@ class Kernel:
     compile_s: float  # seconds spent compiling or loading in this process
     cached: bool  # True when numba loaded it from the on-disk cache
     operations: int  # operation count of the generated code
+    fourier: tuple = ()  # a fourier.FourierTerm per fourier_eval call, in the order of their offsets in p
+    gradient_bound: float | None = None  # a bound on |∇F| when F is numbers times fourier terms plus a constant
 
     def parameter_array(self, values: dict[str, float]) -> np.ndarray:
-        """The `p` argument: parameter values in the kernel's order."""
+        """The `p` argument: parameter values in the kernel's order, then each fourier term's offset and data."""
         missing = [name for name in self.parameters if name not in values]
         if missing:
             raise FsurfError(f"parameter '{missing[0]}' has no value")
-        return np.array([float(values[n]) for n in self.parameters] or [0.0], dtype=np.float64)
+        scalars = [float(values[n]) for n in self.parameters]
+        if not self.fourier:
+            return np.array(scalars or [0.0], dtype=np.float64)
+        blocks = [term.block for term in self.fourier]
+        offsets = len(scalars) + len(blocks) + np.cumsum([0] + [len(b) for b in blocks[:-1]])
+        return np.concatenate([np.array(scalars, dtype=np.float64), offsets.astype(np.float64), *blocks])
 
 
 def cache_dir() -> Path:
@@ -253,11 +264,25 @@ def gradient(expr: sympy.Expr) -> list[sympy.Expr]:
 
 def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> tuple[str, int]:
     """The kernel's Python source for F = `expr`, and its operation count."""
+    source, operations, _ = _generate(expr, parameters, equation)
+    return source, operations
+
+
+def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
+    """(source, operation count, fourier calls): each distinct fourier term is evaluated once."""
     grad = gradient(expr)
-    temps, (f, fx, fy, fz) = sympy.cse([expr, *grad], symbols=sympy.numbered_symbols("t"), order="none")
+    exprs, calls = fourier.extract([expr, *grad], parameters)
+    temps, (f, fx, fy, fz) = sympy.cse(exprs, symbols=sympy.numbered_symbols("t"), order="none")
     names = {c: c.name for c in COORDINATES}
     names.update({sympy.Symbol(n, real=True): n for n in parameters})
+    for call in calls:
+        names.update(zip(call.symbols, call.names, strict=True))
     printer = Printer(names)
+    slots = range(len(parameters), len(parameters) + len(calls))
+    evaluations = []
+    for slot, call in zip(slots, calls, strict=True):
+        args = ", ".join(printer.expr(a) for a in call.args)
+        evaluations.append(f"    {', '.join(call.names)} = fourier_eval(p, int(p[{slot}]), {args})")
     body = []
     for symbol, value in temps:
         body.append(f"    {symbol} = {printer.expr(value)}")
@@ -270,11 +295,17 @@ def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
         f"# equation:   {equation or expr}",
         f"# F(x, y, z): {sympy.sstr(expr)}",
         f"# parameters: {', '.join(f'{n} = p[{i}]' for i, n in enumerate(parameters)) or 'none'}",
+        *[
+            f"# fourier:    {call.names[0]} = {call.spec.text()}, its data at p[int(p[{slot}])]"
+            for slot, call in zip(slots, calls, strict=True)
+        ],
+        *([f"# evaluator:  fsurf.fourier {fourier.SOURCE_HASH}"] if calls else []),
         f"# operations: {operations}",
         f"# kernel format {KERNEL_FORMAT}",
         "import math",
         "",
         "from numba import njit",
+        *(["", "from fsurf.fourier import fourier_eval"] if calls else []),
         "",
         "",
     ]
@@ -287,6 +318,7 @@ def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
         "def surface(x, y, z, p):",
         '    """F and its gradient (dF/dx, dF/dy, dF/dz) at one point."""',
         *args,
+        *evaluations,
         *body,
         f"    f = {returns[0]}",
         f"    fx = {returns[1]}",
@@ -295,7 +327,7 @@ def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
         "    return f, fx, fy, fz",
         "",
     ]
-    return "\n".join(header + helpers + function), operations
+    return "\n".join(header + helpers + function), operations, calls
 
 
 # --- compiling and caching ---------------------------------------------------------
@@ -305,11 +337,12 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     """The compiled kernel for F = `expr`: from memory, from the disk cache, or compiled now."""
     global compile_count
     parameters = tuple(parameters)
-    source, operations = generate_source(expr, parameters, equation)
+    source, operations, calls = _generate(expr, parameters, equation)
+    terms = tuple(fourier.prepare(call.spec) for call in calls)  # bad data files fail before compiling
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
     with _lock:
         if digest in _loaded:
-            return _loaded[digest]
+            return _with_data(_loaded[digest], expr, terms)
         import numba  # noqa: F401  (imported before the clock starts: it is not compile time)
 
         start = time.perf_counter()
@@ -341,7 +374,15 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
             operations=operations,
         )
         _loaded[digest] = kernel
+        return _with_data(kernel, expr, terms)
+
+
+def _with_data(kernel: Kernel, expr: sympy.Expr, terms: tuple) -> Kernel:
+    """The kernel with this expression's fourier data (a cached kernel may serve other data)."""
+    if not terms:
         return kernel
+    bound = fourier.gradient_bound(expr, {term.spec: term for term in terms})
+    return replace(kernel, expr=expr, fourier=terms, gradient_bound=bound)
 
 
 def _write_source(folder: Path, path: Path, source: str) -> None:
@@ -368,3 +409,31 @@ def _import(name: str, path: Path):
         del sys.modules[name]
         raise
     return module
+
+
+_modules: dict[str, object] = {}
+
+
+def load_generated(source: str, kind: str):
+    """Import generated source through the disk cache: `kind` names the file (k_…, interval_…).
+
+    The same source in a new process finds numba's cache beside the file; a
+    damaged entry is thrown away and compiled afresh.
+    """
+    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+    with _lock:
+        if digest in _modules:
+            return _modules[digest]
+        folder = cache_dir() / "kernels"
+        path = folder / f"{kind}_{digest}.py"
+        _write_source(folder, path, source)
+        try:
+            module = _import(f"fsurf_{kind}_{digest}", path)
+        except Exception:
+            for stale in (folder / "__pycache__").glob(f"{kind}_{digest}.*"):
+                stale.unlink(missing_ok=True)
+            path.unlink(missing_ok=True)
+            _write_source(folder, path, source)
+            module = _import(f"fsurf_{kind}_{digest}", path)
+        _modules[digest] = module
+        return module

@@ -39,7 +39,7 @@ from numba import njit, prange, types
 
 from fsurf.kernel import SURFACE_SIGNATURE
 
-METHODS = ("robust", "newton", "monotone")
+METHODS = ("robust", "newton", "monotone", "certified")  # certified: fsurf.certified
 
 OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it rather than creep up
 REFINE_ITERS = 100  # safeguarded Newton/bisection iterations on a bracket

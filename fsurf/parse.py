@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import os
 import re
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -50,6 +51,16 @@ _FUNCTIONS = {
     "hypot": (2, 2, lambda a, b: sympy.sqrt(a**2 + b**2)),
 }
 BUILTIN_FUNCTIONS = {name: (lo, hi) for name, (lo, hi, _) in _FUNCTIONS.items()}
+FOURIER = "fourier"  # fourier(file, options): its own grammar rule, built by fsurf.fourier
+_FOURIER_USAGE = 'fourier("a.npy")  or  fourier(a.npy, box=-1:1, periodic=true)'
+# option → (the FourierSpec field, the words it takes); terms and upsample take whole numbers
+_FOURIER_WORDS = {
+    "periodic": ("periodic", {"true": True, "false": False}),
+    "select": ("select", {"largest": "largest", "lowest": "lowest"}),
+    "eval": ("eval_mode", {"spline": "spline", "direct": "direct"}),
+    "damping": ("damping", {"none": "none", "lanczos": "lanczos"}),
+}
+_FOURIER_COUNTS = {"terms": (1, 10**8), "upsample": (1, 16)}
 CONSTANTS = ("pi", "e", "tau")
 _CONSTANT_VALUES = {"pi": sympy.pi, "e": sympy.E, "tau": 2 * sympy.pi}
 _COORDINATES = {str(s): s for s in COORDINATES}
@@ -58,7 +69,7 @@ KEYWORDS = (
     "method", "front", "back", "background", "aa", "set", "save", "none",
 )  # fmt: skip
 SETTINGS_KEYS = ("max_steps", "min_step", "max_step", "tol", "max_distance")
-METHODS = ("robust", "newton", "monotone")
+METHODS = ("robust", "newton", "monotone", "certified")
 _ORBIT_KEYS = ("theta", "phi", "distance")
 _COLOURS = {
     "white": "#ffffff", "black": "#000000", "grey": "#808080", "gray": "#808080",
@@ -236,8 +247,12 @@ _SYNTAX_EXAMPLES = {
         "x +", "x -", "x *", "x /", "x ^", "x y ^", "-", "+", "(", "sin(", "sin(x,",
         "sin(x, y,", "x =", "a :=", "bounds 1:", "bounds 1:2,", "bounds 1:2, 3:4,", "eye 1,",
         "eye 1, 2,", "orbit theta=", "orbit theta=1,", "orbit theta=1, phi=2,",
+        "fourier(a, box=", "fourier(a, box=1:", "fourier(a, box=(", "fourier(a, box=(1:2,",
     ],
     "keyword": list(_USAGE),  # a keyword with nothing usable after it
+    "fourier_file": ["fourier("],
+    "fourier_next": ["fourier(a", "fourier('a'"],
+    "fourier_option": ["fourier(a,"],
 }  # fmt: skip
 _LEADING_NUMBER = re.compile(r"(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?")
 
@@ -290,6 +305,15 @@ def _syntax_message(err: UnexpectedInput, token: Token, text: str, line: int) ->
 
     if label == "operand" and isinstance(prev, Token):
         return f"missing operand after '{prev}'" + _usage_hint(keyword)
+    if label == "fourier_file":
+        return f"fourier takes a file first, written like: {_FOURIER_USAGE}"
+    if label == "fourier_next":
+        return (
+            f"unexpected {_describe(token)} in fourier(...): options follow the file after a comma, "
+            "as in fourier(a.npy, box=-1:1) (quote a file name that has spaces)"
+        )
+    if label == "fourier_option":
+        return f"unexpected {_describe(token)}: fourier options are key=value, as in fourier(a.npy, box=-1:1)"
     if label == "keyword" and keyword is not None:
         usage = _USAGE[str(keyword)]
         after = text[keyword.end_pos :].split("\n", 1)[0].split()
@@ -340,7 +364,7 @@ def _reserved(name: str) -> str | None:
         return f"'{name}' is a coordinate and cannot be redefined"
     if name in CONSTANTS:
         return f"'{name}' is a constant and cannot be redefined"
-    if name in _FUNCTIONS:
+    if name in _FUNCTIONS or name == FOURIER:
         return f"'{name}' is a built-in function and cannot be redefined"
     if name in KEYWORDS:
         return f"'{name}' is a keyword and cannot be redefined"
@@ -454,6 +478,8 @@ class _Builder(Interpreter):
                 self.scope = {}
             self._check_finite(body, rhs)
             kind, value = "function", (tuple(str(a) for a in args), body)
+        elif lhs.data == "fourier":
+            raise self.fail(_reserved(FOURIER), lhs)
         else:
             raise self.fail(
                 "the left of ':=' must be a name (a := 0.3) or a function (g(u, v) := u^2 + v^2)",
@@ -625,6 +651,78 @@ class _Builder(Interpreter):
             raise self.fail(self._unknown_name(name), token)
         raise self.fail(f"unknown function '{name}'{hint}", token)
 
+    def fourier(self, tree):
+        from fsurf import fourier  # numba loads only when a fourier term appears
+
+        _, file_token, *items = tree.children
+        path = str(file_token)[1:-1] if file_token.type == "STRING" else str(file_token)
+        if not path.strip():
+            raise self.fail(f"fourier needs a file name, written like: {_FOURIER_USAGE}", file_token)
+        options = self._fourier_options(items)
+        spec = fourier.FourierSpec(path, os.path.abspath(os.path.expanduser(path)), **options)
+        try:
+            fourier.load(spec.file, path)  # a bad file is reported here, at its name
+        except FsurfError as err:
+            raise self.fail(err.message, file_token) from None
+        return fourier.term(spec)
+
+    def _fourier_options(self, items) -> dict:
+        """fourier's key=value options → FourierSpec fields; a bare range continues box=."""
+        from fsurf.fourier import OPTIONS
+
+        given: dict[str, tuple[Token, list]] = {}
+        for item in items:
+            if item.data == "range":
+                if list(given)[-1:] != ["box"]:
+                    raise self.fail("a range here must follow box=, as in box=-1:1, -1:1, 0:2", item)
+                given["box"][1].append(item)
+                continue
+            key, *value = item.children
+            if str(key) not in OPTIONS:
+                hint = _did_you_mean(str(key), OPTIONS) or f" (choose {', '.join(OPTIONS)})"
+                raise self.fail(f"unknown fourier option '{key}'{hint}", key)
+            if str(key) in given:
+                raise self.fail(f"'{key}' is given twice", key)
+            given[str(key)] = (key, value)
+        fields = {}
+        for name, (key, value) in given.items():
+            if name == "box":
+                fields["box"] = self._fourier_box(key, value)
+                continue
+            if len(value) != 1 or value[0].data == "range":
+                raise self.fail(f"{name} takes one value, not a range", value[0])
+            if name in _FOURIER_WORDS:
+                field_name, words = _FOURIER_WORDS[name]
+                word = str(value[0].children[0]) if value[0].data == "name" else None
+                if word not in words:
+                    hint = _did_you_mean(word, words) if word else ""
+                    raise self.fail(f"{name} is {' or '.join(words)}{hint}", value[0])
+                fields[field_name] = words[word]
+            else:
+                lo, hi = _FOURIER_COUNTS[name]
+                count = self._constant(value[0])
+                if not (count.is_integer() and lo <= count <= hi):
+                    raise self.fail(f"{name} must be a whole number from {lo} to {hi}, got {count:g}", value[0])
+                fields[name] = int(count)
+        if "select" in given and "terms" not in given:
+            raise self.fail("select chooses which terms to keep: give terms=K too", given["select"][0])
+        if "upsample" in given and fields.get("eval_mode") == "direct":
+            raise self.fail("upsample is for eval=spline (eval=direct sums the series itself)", given["upsample"][0])
+        return fields
+
+    def _fourier_box(self, key, ranges):
+        if not all(r.data == "range" for r in ranges):
+            raise self.fail("box takes ranges lo:hi, one for all axes or three (x, y, z)", key)
+        if len(ranges) not in (1, 3):
+            raise self.fail(f"box takes one range or three (x, y, z), got {len(ranges)}", key)
+        pairs = []
+        for r in ranges:
+            lo, hi = (self._constant(c) for c in r.children)
+            if not lo < hi:
+                raise self.fail(f"box needs min < max, got {lo:g}:{hi:g}", r)
+            pairs.append((lo, hi))
+        return tuple(pairs * 3 if len(pairs) == 1 else pairs)
+
     # helpers
 
     def _setting(self, tree, value) -> Setting:
@@ -654,6 +752,8 @@ class _Builder(Interpreter):
             raise self.fail(f"'{name}' is a function — write {name}({args})", token)
         if name in _FUNCTIONS:
             raise self.fail(f"'{name}' is a function — write {name}(...)", token)
+        if name == FOURIER:
+            raise self.fail(f"'{name}' is a function — write {_FOURIER_USAGE}", token)
         raise self.fail(self._unknown_name(name), token)
 
     def _unknown_name(self, name: str) -> str:

@@ -14,9 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fsurf import __version__
+from fsurf import __version__, certified, fourier
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
+from fsurf.fourier import resolve_boxes
+from fsurf.interval import compile_interval
 from fsurf.kernel import Kernel, compile_surface
 from fsurf.march import load as load_marcher
 from fsurf.march import march
@@ -178,10 +180,16 @@ def render_scene(scene: Scene, progress: Callable[[float], None] | None = None, 
     t0 = time.perf_counter()
     equation = scene.equation
     names = tuple(sorted(s.name for s in equation.expr.free_symbols if s not in COORDINATES))
-    kernel = compile_surface(equation.expr, names, equation.text)
+    expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
+    kernel = compile_surface(expr, names, equation.text)
     params = kernel.parameter_array(scene.env.parameters)
+    interval = None
     t_marcher = time.perf_counter()
-    load_marcher()  # compiled once per machine, then loaded from numba's cache
+    if scene.method == "certified":
+        interval = compile_interval(expr, names, equation.text)
+        certified.load()
+    else:
+        load_marcher()  # compiled once per machine, then loaded from numba's cache
     marcher_s = time.perf_counter() - t_marcher
     compile_s = time.perf_counter() - t0
 
@@ -192,12 +200,21 @@ def render_scene(scene: Scene, progress: Callable[[float], None] | None = None, 
     centre_is_sample = (0.5, 0.5) in passes
     total_passes = len(passes) + (0 if centre_is_sample else 1)
     done = 0
+    interval_evals, certified_hits = [], []  # the certified marcher's extra figures
 
     def march_pass(jitter):
         nonlocal done
         origins, dirs = cameras.rays(scene.camera, w, h, jitter)
         report = None if progress is None else (lambda f: progress((done + f) / total_passes))
-        t, grad, evals = march(kernel.surface, params, origins, dirs, scene.bounds, settings, scene.method, report)
+        if interval is not None:
+            t, grad, both, proven = certified.march(
+                kernel.surface, interval, params, origins, dirs, scene.bounds, settings, report
+            )
+            evals = both[..., 0]
+            interval_evals.append(both[..., 1])
+            certified_hits.append(proven[np.isfinite(t)])
+        else:
+            t, grad, evals = march(kernel.surface, params, origins, dirs, scene.bounds, settings, scene.method, report)
         done += 1
         return origins, dirs, t, grad, evals
 
@@ -249,7 +266,47 @@ def render_scene(scene: Scene, progress: Callable[[float], None] | None = None, 
         "method": scene.method,
         "aa": scene.aa,
     }
+    if interval is not None:
+        stats["interval_evals_per_ray_mean"] = float(np.sum(interval_evals, axis=0).mean())
+        proven = np.concatenate([c.ravel() for c in certified_hits])
+        stats["certified_fraction"] = float(proven.mean()) if proven.size else 1.0
     return Render(depth, position, normal, rgba, origins, dirs, stats, scene, kernel)
+
+
+MAX_SAMPLES_PER_AXIS = 4096
+
+
+def sample(source: str | Scene, grid, *, bounds=_UNSET, periodic: bool = False, env: Env | None = None):
+    """F of an equation at every node of a grid over the bounds: (data, box), for `fourier(...)` files.
+
+    `grid` is N or (nx, ny, nz); the nodes follow fsurf.fourier's convention
+    (periodic: N per period, else both ends included). `bounds` as for
+    `render`, else the text's own `bounds` statement, else -5:5.
+    """
+    scene = source if isinstance(source, Scene) else scene_from_text(source, env)
+    if bounds is not _UNSET:
+        scene = scene.set("bounds", normalise_bounds(bounds))
+    if scene.equation is None:
+        raise FsurfError("there is no expression to sample")
+    if scene.bounds is None:
+        raise FsurfError("sampling needs bounds (the box the samples span), e.g. bounds -1:1")
+    shape = tuple(int(n) for n in np.broadcast_to(np.asarray(grid), (3,)))
+    if not all(2 <= n <= MAX_SAMPLES_PER_AXIS for n in shape) or not np.all(np.asarray(grid) == np.round(grid)):
+        raise FsurfError(f"the grid needs whole numbers from 2 to {MAX_SAMPLES_PER_AXIS} per axis, got {grid}")
+    equation = scene.equation
+    names = tuple(sorted(s.name for s in equation.expr.free_symbols if s not in COORDINATES))
+    kernel = compile_surface(resolve_boxes(equation.expr, scene.bounds), names, equation.text)
+    data = fourier.sample(kernel.surface, kernel.parameter_array(scene.env.parameters), scene.bounds, shape, periodic)
+    bad = ~np.isfinite(data)
+    if bad.any():
+        first = np.argwhere(bad)[0]
+        axes = fourier.grid_axes(scene.bounds, shape, periodic)
+        where = ", ".join(f"{axis[i]:g}" for axis, i in zip(axes, first, strict=True))
+        raise FsurfError(
+            f"'{equation.text}' is undefined or infinite at {int(bad.sum())} of {data.size} samples "
+            f"(the first at {where}); fourier() needs finite numbers"
+        )
+    return data, scene.bounds
 
 
 def _subpixel_offsets(aa: int) -> list[tuple[float, float]]:

@@ -179,7 +179,7 @@ def test_builtin_table():
     assert BUILTIN_FUNCTIONS["min"] == (1, None)
     assert BUILTIN_FUNCTIONS["sin"] == (1, 1)
     assert CONSTANTS == ("pi", "e", "tau")
-    assert METHODS == ("robust", "newton", "monotone")
+    assert METHODS == ("robust", "newton", "monotone", "certified")
 
 
 def test_cbrt_is_real():
@@ -438,7 +438,7 @@ def test_method():
     for method in METHODS:
         assert setting(f"method {method}") == ("method", method)
     assert where("method newtn") == ("unknown method 'newtn' — did you mean 'newton'?", 1, 8)
-    assert where("method fast")[0] == "unknown method 'fast' (choose robust, newton, monotone)"
+    assert where("method fast")[0] == "unknown method 'fast' (choose robust, newton, monotone, certified)"
 
 
 @pytest.mark.parametrize(
@@ -645,7 +645,7 @@ def test_crlf_line_endings():
         ("size 512 512", "unexpected '512' (write size as: size 512x512)", 1, 10),
         (
             "method 2",
-            "'method' at the start of a statement begins a setting, written like: method robust | newton | monotone",
+            "'method' at the start of a statement begins a setting, written like: method robust | newton | monotone | certified",
             1,
             8,
         ),

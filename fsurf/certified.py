@@ -1,0 +1,273 @@
+"""rays + point and interval kernels → first hits that no surface can hide from.
+
+`method="certified"`: each ray's segment inside the box is split in two,
+depth first and nearest half first. The interval kernel bounds F and ∇F over
+the box that holds a segment:
+
+- if F's bounds exclude 0, no surface is on the segment: it is skipped;
+- if the bounds of ∇F·d exclude 0, F is monotone there: a sign change between
+  its ends is exactly one root, refined by the point kernel (a certified
+  hit), and no sign change means no root;
+- otherwise the segment is split, until it is shorter than `tol`. Then a sign
+  change between its ends or midpoint is a hit (unless refining it makes |F|
+  grow: a pole), and no sign change with the midpoint at the bottom of a dip
+  of |F| within `tol` of zero, as a double root leaves it, is a tangential
+  touch or an even-multiplicity root: a hit too, but not a certified one.
+  Anything else (a pole, the jump of atan2 across its branch cut) is no
+  surface.
+
+So a ray misses a surface only where interval bounds prove there is none;
+thin shells, fine oscillations and tangential touches are all found, at the
+cost of more evaluations than the robust marcher needs.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit, prange, types
+
+from fsurf.interval import down, iadd, imul, up
+from fsurf.march import CHUNK_RAYS, MarchSettings, _at, _clip, _finite, _refine, _surface_type, box_array
+
+TILE = 8  # the pre-pass bounds blocks of TILE×TILE rays ...
+TILE_CHUNKS = 32  # ... over this many pieces of their range of t
+STACK = 128  # pending segments per ray: one per halving, far more than tol ever needs
+TOUCH = 4.0  # a sample within TOUCH·tol·|∇F·d| of zero (along the ray) touches the surface ...
+TOUCH_SCALE = 1e-6  # ... when its |F| is also this small beside |F| where the ray entered the box
+
+_interval_type = types.FunctionType(types.UniTuple(types.float64, 8)(*([types.float64] * 6), types.float64[::1]))
+_jit = functools.partial(njit, nogil=True, error_model="numpy")
+
+
+@_jit
+def _span(o, d, a, b):
+    """Bounds of o + t d for t in [a, b], rounded outward."""
+    u, v = o + a * d, o + b * d
+    return down(min(u, v)), up(max(u, v))
+
+
+@_jit
+def _touches(f, slope, tol, scale):
+    """|F| is zero to within tol along the ray (|F| ≤ TOUCH·tol·|∇F·d|) and tiny beside the
+    ray's own |F| (a pole's |F| is huge, however close it is)."""
+    return _finite(f) and abs(f) <= TOUCH * tol * slope and abs(f) <= TOUCH_SCALE * scale
+
+
+@_jit
+def _small_segment(surface, ox, oy, oz, dx, dy, dz, p, a, b, tol, scale):
+    """Decide a segment shorter than tol: (kind, t, gradient, evals); kind 0 none, 1 crossing, 2 touch."""
+    fa, ax, ay, az, ga = _at(surface, ox, oy, oz, dx, dy, dz, a, p)
+    m = 0.5 * (a + b)
+    fm, mx, my, mz, gm = _at(surface, ox, oy, oz, dx, dy, dz, m, p)
+    fb, bx, by, bz, gb = _at(surface, ox, oy, oz, dx, dy, dz, b, p)
+    evals = 3
+    for lo, flo, glo, hi, fhi, ghi in ((a, fa, ga, m, fm, gm), (m, fm, gm, b, fb, gb)):
+        if _finite(flo) and _finite(fhi) and (flo < 0.0) != (fhi < 0.0):
+            r, fr, rx, ry, rz, e = _refine(surface, ox, oy, oz, dx, dy, dz, p, lo, flo, glo, hi, fhi, ghi, tol)
+            evals += e
+            if abs(fr) <= 0.5 * min(abs(flo), abs(fhi)) or fr == 0.0:
+                return 1, r, rx, ry, rz, evals
+            return 0, math.inf, math.nan, math.nan, math.nan, evals  # a pole or a jump
+    if fm == 0.0:
+        return 1, m, mx, my, mz, evals
+    slope = max(abs(ga), abs(gm), abs(gb))
+    # the lowest of the three samples: ∇F vanishes at a double root, so take the normal beside it
+    if _touches(fa, slope, tol, scale) and not abs(fm) < abs(fa):
+        return 2, a, mx, my, mz, evals
+    if _touches(fm, slope, tol, scale) and not abs(fb) < abs(fm):
+        return 2, m, ax, ay, az, evals
+    if _touches(fb, slope, tol, scale):
+        return 2, b, mx, my, mz, evals
+    return 0, math.inf, math.nan, math.nan, math.nan, evals
+
+
+@_jit
+def _certified_ray(surface, interval, ox, oy, oz, dx, dy, dz, p, t0, t1, tol, max_evals):
+    """(t, ∇F, point evals, interval evals, certified) for one ray; t = inf for a proven miss."""
+    seg_a = np.empty(STACK)
+    seg_b = np.empty(STACK)
+    seg_a[0], seg_b[0] = t0, t1
+    n = 1
+    f0 = _at(surface, ox, oy, oz, dx, dy, dz, t0, p)[0]
+    f1 = _at(surface, ox, oy, oz, dx, dy, dz, t1, p)[0]
+    scale = max(abs(f0) if _finite(f0) else 0.0, abs(f1) if _finite(f1) else 0.0)
+    point_evals = 2
+    interval_evals = 0
+    while n > 0 and point_evals + interval_evals < max_evals:
+        n -= 1
+        a, b = seg_a[n], seg_b[n]
+        xlo, xhi = _span(ox, dx, a, b)
+        ylo, yhi = _span(oy, dy, a, b)
+        zlo, zhi = _span(oz, dz, a, b)
+        flo, fhi, gxlo, gxhi, gylo, gyhi, gzlo, gzhi = interval(xlo, xhi, ylo, yhi, zlo, zhi, p)
+        interval_evals += 1
+        if not (flo <= 0.0 <= fhi):
+            continue  # proven: no surface here (or F is undefined on all of it)
+        slope = iadd(iadd(imul((dx, dx), (gxlo, gxhi)), imul((dy, dy), (gylo, gyhi))), imul((dz, dz), (gzlo, gzhi)))
+        if slope[0] > 0.0 or slope[1] < 0.0:
+            # F is monotone along the segment: a root exactly when its ends differ in sign
+            fa, ax, ay, az, ga = _at(surface, ox, oy, oz, dx, dy, dz, a, p)
+            fb, bx, by, bz, gb = _at(surface, ox, oy, oz, dx, dy, dz, b, p)
+            point_evals += 2
+            if _finite(fa) and _finite(fb):
+                if fa == 0.0:
+                    return a, ax, ay, az, point_evals, interval_evals, True
+                if (fa < 0.0) != (fb < 0.0):
+                    r, fr, rx, ry, rz, e = _refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol)
+                    point_evals += e
+                    if abs(fr) <= 0.5 * min(abs(fa), abs(fb)) or fr == 0.0:
+                        return r, rx, ry, rz, point_evals, interval_evals, True
+                    # |F| did not shrink: a jump the interval kernel did not flag. Split on;
+                    # the pieces beside it are examined apart.
+                else:
+                    # no sign change; but a double root may sit right at an end, between two monotone pieces
+                    if _touches(fa, abs(ga), tol, scale):
+                        return a, ax, ay, az, point_evals, interval_evals, False
+                    if _touches(fb, abs(gb), tol, scale):
+                        return b, bx, by, bz, point_evals, interval_evals, False
+                    continue
+        if b - a <= tol:
+            kind, t, gx, gy, gz, e = _small_segment(surface, ox, oy, oz, dx, dy, dz, p, a, b, tol, scale)
+            point_evals += e
+            if kind != 0:
+                return t, gx, gy, gz, point_evals, interval_evals, kind == 1
+            continue
+        if n + 2 > STACK:
+            continue  # cannot happen for tol > 2^-100 of the segment; never overflow
+        m = 0.5 * (a + b)
+        seg_a[n], seg_b[n] = m, b  # the far half waits
+        seg_a[n + 1], seg_b[n + 1] = a, m  # the near half goes first
+        n += 2
+    return math.inf, math.nan, math.nan, math.nan, point_evals, interval_evals, False
+
+
+def _march_certified(
+    surface, interval, origins, directions, starts, box, params, settings, t_out, grad_out, evals_out, flags
+):
+    tol, max_steps, max_distance = settings[2], int(settings[3]), settings[4]
+    for i in prange(origins.shape[0]):
+        ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
+        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
+        t0, t1 = _clip(ox, oy, oz, dx, dy, dz, box, max_distance)
+        t0 = max(t0, starts[i])  # the tile pre-pass proved there is no surface before it
+        t, gx, gy, gz, pe, ie, certified = math.inf, math.nan, math.nan, math.nan, 0, 0, False
+        if t0 <= t1:
+            t, gx, gy, gz, pe, ie, certified = _certified_ray(
+                surface, interval, ox, oy, oz, dx, dy, dz, params, t0, t1, tol, max_steps
+            )
+        t_out[i] = t
+        grad_out[i, 0], grad_out[i, 1], grad_out[i, 2] = gx, gy, gz
+        evals_out[i, 0], evals_out[i, 1] = pe, ie
+        flags[i] = certified
+
+
+def _tile_starts(interval, origins, directions, box, params, settings, tile, chunks, starts):
+    """Empty-space skipping: for each tile×tile block of rays, the distance before which the
+    interval kernel proves the whole block's rays meet no surface (inf: the block meets none).
+
+    The block's range of t is cut into `chunks` pieces; the box holding every ray's points
+    over a piece is the box of the rays' end points on it, cut to the scene's box.
+    """
+    h, w = origins.shape[0], origins.shape[1]
+    rows, cols = (h + tile - 1) // tile, (w + tile - 1) // tile
+    max_distance = settings[4]
+    for b in prange(rows * cols):
+        i0, j0 = (b // cols) * tile, (b % cols) * tile
+        i1, j1 = min(h, i0 + tile), min(w, j0 + tile)
+        lo_t, hi_t = math.inf, -math.inf
+        for i in range(i0, i1):
+            for j in range(j0, j1):
+                o, d = origins[i, j], directions[i, j]
+                t0, t1 = _clip(o[0], o[1], o[2], d[0], d[1], d[2], box, max_distance)
+                if t0 <= t1:
+                    lo_t, hi_t = min(lo_t, t0), max(hi_t, t1)
+        start = math.inf
+        if lo_t <= hi_t:
+            step = (hi_t - lo_t) / chunks
+            for k in range(chunks):
+                ta, tb = lo_t + k * step, lo_t + (k + 1) * step if k < chunks - 1 else hi_t
+                lo = np.full(3, math.inf)
+                hi = np.full(3, -math.inf)
+                for i in range(i0, i1):
+                    for j in range(j0, j1):
+                        for c in range(3):
+                            u = origins[i, j, c] + ta * directions[i, j, c]
+                            v = origins[i, j, c] + tb * directions[i, j, c]
+                            lo[c], hi[c] = min(lo[c], u, v), max(hi[c], u, v)
+                if box[6] != 0.0:
+                    for c in range(3):
+                        lo[c], hi[c] = max(lo[c], box[c]), min(hi[c], box[c + 3])
+                r = interval(down(lo[0]), up(hi[0]), down(lo[1]), up(hi[1]), down(lo[2]), up(hi[2]), params)
+                if r[0] <= 0.0 <= r[1]:
+                    start = ta
+                    break
+        for i in range(i0, i1):
+            for j in range(j0, j1):
+                starts[i, j] = start
+
+
+@functools.cache
+def _load_tiles() -> Callable:
+    f8_3d, f8_1d = types.float64[:, :, ::1], types.float64[::1]
+    signature = types.void(
+        _interval_type, f8_3d, f8_3d, f8_1d, f8_1d, f8_1d, types.int64, types.int64, types.float64[:, ::1]
+    )
+    return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(_tile_starts)
+
+
+@functools.cache
+def load() -> Callable:
+    """The parallel certified marcher, compiled (or loaded from numba's cache) on first use."""
+    f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
+    signature = types.void(
+        _surface_type,
+        _interval_type,
+        f8_2d,
+        f8_2d,
+        f8_1d,
+        f8_1d,
+        f8_1d,
+        f8_1d,
+        f8_1d,
+        f8_2d,
+        types.int64[:, ::1],
+        types.boolean[::1],
+    )
+    return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(_march_certified)
+
+
+def march(surface, interval, params, origins, directions, bounds, settings: MarchSettings, progress=None):
+    """March every ray with the certified method: (t, ∇F, evaluations, certified).
+
+    `origins` and `directions` are (H, W, 3); a tile pre-pass first moves each
+    ray's start past the space its 8×8 block provably does not touch.
+    `evaluations` is (H, W, 2): point and interval evaluations per ray (the
+    pre-pass's are shared out over its block); `certified` marks hits whose
+    root is proven to be the first.
+    """
+    entry = load()
+    shape = origins.shape[:-1]
+    box, p, s = box_array(bounds), np.ascontiguousarray(params, dtype=np.float64), settings.array()
+    o3 = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, shape[-1], 3)
+    d3 = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, shape[-1], 3)
+    starts = np.empty(o3.shape[:2])
+    _load_tiles()(interval, o3, d3, box, p, s, TILE, TILE_CHUNKS, starts)
+    o, d = o3.reshape(-1, 3), d3.reshape(-1, 3)
+    starts = starts.reshape(-1)
+    n = o.shape[0]
+    t, grad = np.empty(n), np.empty((n, 3))
+    evals, flags = np.empty((n, 2), dtype=np.int64), np.empty(n, dtype=np.bool_)
+    for start in range(0, n, CHUNK_RAYS):
+        end = min(n, start + CHUNK_RAYS)
+        entry(
+            surface, interval, o[start:end], d[start:end], starts[start:end], box, p, s,
+            t[start:end], grad[start:end], evals[start:end], flags[start:end],
+        )  # fmt: skip
+        if progress is not None:
+            progress(end / n)
+    evals[:, 1] += math.ceil(TILE_CHUNKS / (TILE * TILE))  # the pre-pass's share, at most
+    return t.reshape(shape), grad.reshape(*shape, 3), evals.reshape(*shape, 2), flags.reshape(shape)

@@ -1,0 +1,553 @@
+"""sympy F → generated interval kernel: bounds of F and ∇F over a box, for certified marching.
+
+An interval is a pair (lo, hi). Every function the language has gets an
+inclusion function here: given intervals for its arguments it returns an
+interval that contains every value the function takes on them. Results are
+widened outward by one ulp (`numpy.nextafter`), because numba cannot switch
+the FPU's rounding mode, so rounding never makes a bound too tight.
+
+- A function's domain is respected: sqrt, log, asin, acos, real powers,
+  acosh, atanh clip their argument to the domain, and an argument wholly
+  outside it gives the empty interval (NaN, NaN), which means "undefined
+  here" and never contains a root.
+- Division by an interval containing 0, tan over one of its poles, and
+  atan2 across its branch cut give the whole line (or its full range).
+- sin and cos know their period; min, max, abs, sign and the Heaviside step
+  are exact; Piecewise takes the union of its branches.
+
+The generated source reads like the point kernel's (same cse temporaries,
+one statement per line) and is cached the same way, so the certified marcher
+costs no more compile time than one more small kernel.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+import sympy
+from numba import njit
+
+from fsurf.errors import FsurfError
+from fsurf.symbols import COORDINATES, Cbrt
+
+INTERVAL_SIGNATURE = "UniTuple(float64, 8)(float64, float64, float64, float64, float64, float64, float64[::1])"
+_inline = njit(nogil=True, error_model="numpy", cache=True)  # LLVM inlines them into each kernel
+TAU = 2.0 * math.pi
+# generated kernels inline these functions: a change here must not reuse a stale cached kernel
+_SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
+HALF_PI = 0.5 * math.pi
+
+
+# --- rounding and building blocks ------------------------------------------------------
+
+
+@_inline
+def down(v):
+    return np.nextafter(v, -np.inf)
+
+
+@_inline
+def up(v):
+    return np.nextafter(v, np.inf)
+
+
+@_inline
+def point(v):
+    """The interval holding exactly one float."""
+    return (v, v)
+
+
+@_inline
+def empty():
+    return (math.nan, math.nan)
+
+
+@_inline
+def _out(lo, hi):
+    """(lo, hi) widened by an ulp each way; NaN bounds (undefined) stay NaN."""
+    return (down(lo), up(hi))
+
+
+@_inline
+def _out_ulps(lo, hi, k):
+    """(lo, hi) widened by about k ulps each way: for results of k rounded operations."""
+    return (down(lo - abs(lo) * (k * 2.3e-16)), up(hi + abs(hi) * (k * 2.3e-16)))
+
+
+@_inline
+def whole():
+    return (-math.inf, math.inf)
+
+
+@_inline
+def contains_zero(a):
+    return a[0] <= 0.0 <= a[1]
+
+
+# --- arithmetic -----------------------------------------------------------------------
+
+
+@_inline
+def iadd(a, b):
+    return _out(a[0] + b[0], a[1] + b[1])
+
+
+@_inline
+def isub(a, b):
+    return _out(a[0] - b[1], a[1] - b[0])
+
+
+@_inline
+def ineg(a):
+    return (-a[1], -a[0])
+
+
+@_inline
+def _times(u, v):
+    # 0 × inf counts as 0: the bound of a product with a zero factor is zero
+    if u == 0.0 or v == 0.0:
+        return 0.0
+    return u * v
+
+
+@_inline
+def imul(a, b):
+    p1, p2 = _times(a[0], b[0]), _times(a[0], b[1])
+    p3, p4 = _times(a[1], b[0]), _times(a[1], b[1])
+    return _out(min(p1, p2, p3, p4), max(p1, p2, p3, p4))
+
+
+@_inline
+def iinv(b):
+    if b[0] <= 0.0 <= b[1]:
+        return whole()
+    return _out(1.0 / b[1], 1.0 / b[0])
+
+
+@_inline
+def idiv(a, b):
+    if b[0] <= 0.0 <= b[1]:
+        return whole()
+    return imul(a, iinv(b))
+
+
+@_inline
+def ipow_int(a, n):
+    """a**n for a whole number n (even powers fold negative values over)."""
+    if n == 0:
+        return (1.0, 1.0)
+    m = abs(n)
+    lo, hi = a[0] ** m, a[1] ** m  # repeated multiplication: up to about m rounding errors
+    if m % 2 == 1 or a[0] >= 0.0:
+        power = _out_ulps(lo, hi, m)
+    elif a[1] <= 0.0:
+        power = _out_ulps(hi, lo, m)
+    else:
+        power = (0.0, _out_ulps(0.0, max(lo, hi), m)[1])
+    return iinv(power) if n < 0 else power
+
+
+@_inline
+def _nonnegative(a):
+    """The part of `a` in [0, inf); empty when there is none."""
+    if not a[1] >= 0.0:
+        return empty()
+    return (max(a[0], 0.0), a[1])
+
+
+@_inline
+def ipow_real(a, r):
+    """a**r for a fixed non-integer r: defined for a >= 0."""
+    a = _nonnegative(a)
+    if r > 0.0:
+        return _out(a[0] ** r, a[1] ** r)
+    lo = a[1] ** r
+    hi = math.inf if a[0] == 0.0 else a[0] ** r
+    return _out(lo, hi)
+
+
+@_inline
+def ipow(a, b):
+    """a**b for an interval exponent: exp(b log a), a > 0."""
+    return iexp(imul(b, ilog(a)))
+
+
+@_inline
+def isqrt(a):
+    a = _nonnegative(a)
+    if a[0] != a[0]:
+        return empty()
+    return (max(0.0, down(math.sqrt(a[0]))), up(math.sqrt(a[1])))
+
+
+@_inline
+def icbrt(a):
+    lo = math.copysign(abs(a[0]) ** (1.0 / 3.0), a[0])
+    hi = math.copysign(abs(a[1]) ** (1.0 / 3.0), a[1])
+    return _out(lo, hi)
+
+
+@_inline
+def iabs(a):
+    if a[0] >= 0.0:
+        return a
+    if a[1] <= 0.0:
+        return (-a[1], -a[0])
+    return (0.0, max(-a[0], a[1]))
+
+
+@_inline
+def _sign(v):
+    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+
+
+@_inline
+def isign(a):
+    return (_sign(a[0]), _sign(a[1]))
+
+
+@_inline
+def _heaviside(v):
+    return 1.0 if v > 0.0 else (0.0 if v < 0.0 else 0.5)
+
+
+@_inline
+def iheaviside(a):
+    return (_heaviside(a[0]), _heaviside(a[1]))  # monotone: the ends bound it
+
+
+@_inline
+def imin(a, b):
+    return (min(a[0], b[0]), min(a[1], b[1]))
+
+
+@_inline
+def imax(a, b):
+    return (max(a[0], b[0]), max(a[1], b[1]))
+
+
+@_inline
+def straddles_zero(a):
+    """Whether sign or the Heaviside step jumps inside `a` (so the gradient says nothing)."""
+    return a[0] <= 0.0 <= a[1]
+
+
+@_inline
+def straddles_cut(y, x):
+    """Whether the box meets atan2's branch cut (y = 0, x ≤ 0), where it jumps by 2π."""
+    return y[0] <= 0.0 <= y[1] and x[0] <= 0.0
+
+
+@_inline
+def iunion(a, b):
+    return (min(a[0], b[0]), max(a[1], b[1]))
+
+
+# --- elementary functions ------------------------------------------------------------------
+
+
+@_inline
+def iexp(a):
+    if a[0] != a[0]:
+        return empty()
+    return (max(0.0, down(math.exp(a[0]))), up(math.exp(a[1])))
+
+
+@_inline
+def ilog(a):
+    if not a[1] > 0.0:
+        return empty()
+    lo = -math.inf if a[0] <= 0.0 else math.log(a[0])
+    return _out(lo, math.log(a[1]))
+
+
+@_inline
+def _peak_between(lo, hi, phase):
+    """True when lo <= phase + 2πk <= hi for some whole k."""
+    k = math.ceil((lo - phase) / TAU)
+    return phase + k * TAU <= hi
+
+
+@_inline
+def isin(a):
+    if not (a[1] - a[0] < TAU):
+        return (-1.0, 1.0)
+    s0, s1 = math.sin(a[0]), math.sin(a[1])
+    lo, hi = down(min(s0, s1)), up(max(s0, s1))
+    if _peak_between(a[0], a[1], HALF_PI):
+        hi = 1.0
+    if _peak_between(a[0], a[1], -HALF_PI):
+        lo = -1.0
+    return (max(lo, -1.0), min(hi, 1.0))
+
+
+@_inline
+def icos(a):
+    if not (a[1] - a[0] < TAU):
+        return (-1.0, 1.0)
+    c0, c1 = math.cos(a[0]), math.cos(a[1])
+    lo, hi = down(min(c0, c1)), up(max(c0, c1))
+    if _peak_between(a[0], a[1], 0.0):
+        hi = 1.0
+    if _peak_between(a[0], a[1], math.pi):
+        lo = -1.0
+    return (max(lo, -1.0), min(hi, 1.0))
+
+
+@_inline
+def itan(a):
+    if not (a[1] - a[0] < math.pi):
+        return whole()
+    k = math.ceil((a[0] - HALF_PI) / math.pi)
+    if HALF_PI + k * math.pi <= a[1]:
+        return whole()  # a pole inside
+    return _out(math.tan(a[0]), math.tan(a[1]))
+
+
+@_inline
+def _clip11(a):
+    if not (a[1] >= -1.0 and a[0] <= 1.0):
+        return empty()
+    return (max(a[0], -1.0), min(a[1], 1.0))
+
+
+@_inline
+def iasin(a):
+    a = _clip11(a)
+    return _out(math.asin(a[0]), math.asin(a[1]))
+
+
+@_inline
+def iacos(a):
+    a = _clip11(a)
+    return _out(math.acos(a[1]), math.acos(a[0]))
+
+
+@_inline
+def iatan(a):
+    return _out(math.atan(a[0]), math.atan(a[1]))
+
+
+@_inline
+def iatan2(y, x):
+    """atan2 over a box: its full range where the box meets the origin or the branch cut."""
+    if y[0] <= 0.0 <= y[1] and x[0] <= 0.0:
+        return (-math.pi, math.pi)
+    c1, c2 = math.atan2(y[0], x[0]), math.atan2(y[0], x[1])
+    c3, c4 = math.atan2(y[1], x[0]), math.atan2(y[1], x[1])
+    return _out(min(c1, c2, c3, c4), max(c1, c2, c3, c4))
+
+
+@_inline
+def isinh(a):
+    return _out(math.sinh(a[0]), math.sinh(a[1]))
+
+
+@_inline
+def icosh(a):
+    c0, c1 = math.cosh(a[0]), math.cosh(a[1])
+    lo = 1.0 if a[0] <= 0.0 <= a[1] else down(min(c0, c1))
+    return (lo, up(max(c0, c1)))
+
+
+@_inline
+def itanh(a):
+    if a[0] != a[0]:
+        return empty()
+    return (max(-1.0, down(math.tanh(a[0]))), min(1.0, up(math.tanh(a[1]))))
+
+
+@_inline
+def iasinh(a):
+    return _out(math.asinh(a[0]), math.asinh(a[1]))
+
+
+@_inline
+def iacosh(a):
+    if not a[1] >= 1.0:
+        return empty()
+    return _out(math.acosh(max(a[0], 1.0)), math.acosh(a[1]))
+
+
+@_inline
+def iatanh(a):
+    if not (a[1] > -1.0 and a[0] < 1.0):
+        return empty()
+    lo = -math.inf if a[0] <= -1.0 else math.atanh(a[0])
+    hi = math.inf if a[1] >= 1.0 else math.atanh(a[1])
+    return _out(lo, hi)
+
+
+# --- the printer ------------------------------------------------------------------------
+
+# One table from sympy functions to inclusion functions; n-ary min/max fold pairwise.
+FUNCTIONS = {
+    sympy.sin: "isin",
+    sympy.cos: "icos",
+    sympy.tan: "itan",
+    sympy.asin: "iasin",
+    sympy.acos: "iacos",
+    sympy.atan: "iatan",
+    sympy.atan2: "iatan2",
+    sympy.sinh: "isinh",
+    sympy.cosh: "icosh",
+    sympy.tanh: "itanh",
+    sympy.asinh: "iasinh",
+    sympy.acosh: "iacosh",
+    sympy.atanh: "iatanh",
+    sympy.exp: "iexp",
+    sympy.log: "ilog",
+    sympy.Abs: "iabs",
+    sympy.sign: "isign",
+    sympy.Heaviside: "iheaviside",
+    sympy.Min: "imin",
+    sympy.Max: "imax",
+    Cbrt: "icbrt",
+}
+
+
+class IntervalPrinter:
+    """sympy expressions → nested calls of the inclusion functions above."""
+
+    def __init__(self, names: dict[sympy.Symbol, str]):
+        self.names = names
+        self.used: set[str] = set()
+        self.jumps: list[str] = []  # tests of where F jumps: there ∇F bounds nothing
+
+    def call(self, name: str, *args: str) -> str:
+        self.used.add(name)
+        return f"{name}({', '.join(args)})"
+
+    def expr(self, e) -> str:
+        if e in self.names:
+            return self.names[e]
+        if isinstance(e, sympy.Symbol):
+            raise FsurfError(f"'{e}' has no value")
+        if e.is_Number or e is sympy.pi or e is sympy.E:
+            return self.number(e)
+        if isinstance(e, sympy.Add):
+            terms = [self.expr(a) for a in sorted(e.args, key=sympy.default_sort_key)]
+            out = terms[0]
+            for t in terms[1:]:
+                out = self.call("iadd", out, t)
+            return out
+        if isinstance(e, sympy.Mul):
+            return self.mul(e)
+        if isinstance(e, sympy.Pow):
+            return self.pow(e)
+        if isinstance(e, sympy.Piecewise):
+            out = self.expr(e.args[0][0])
+            for value, _ in e.args[1:]:
+                out = self.call("iunion", out, self.expr(value))
+            return out
+        if isinstance(e, (sympy.DiracDelta, sympy.im)):
+            return "(0.0, 0.0)"
+        if isinstance(e, sympy.re):
+            return self.expr(e.args[0])
+        func = getattr(e, "func", None)
+        if func in FUNCTIONS:
+            args = [self.expr(a) for a in e.args]
+            if func is sympy.Heaviside:
+                args = args[:1]
+            if func in (sympy.sign, sympy.Heaviside):
+                self.jumps.append(self.call("straddles_zero", args[0]))
+            if func is sympy.atan2:
+                self.jumps.append(self.call("straddles_cut", args[0], args[1]))
+            if func in (sympy.Min, sympy.Max) and len(args) > 2:
+                out = args[0]
+                for a in args[1:]:
+                    out = self.call(FUNCTIONS[func], out, a)
+                return out
+            return self.call(FUNCTIONS[func], *args)
+        raise FsurfError(f"fsurf has no interval bound for '{e}' ({type(e).__name__})")
+
+    def number(self, e) -> str:
+        value = float(e)
+        exact = (e.is_Rational and (e.q & (e.q - 1)) == 0 and abs(e.p) < 2**53) or (e.is_Float and float(e) == e)
+        if exact and math.isfinite(value):
+            return f"({value!r}, {value!r})"
+        return f"({float(np.nextafter(value, -np.inf))!r}, {float(np.nextafter(value, np.inf))!r})"
+
+    def mul(self, e) -> str:
+        factors = sorted(e.args, key=sympy.default_sort_key)
+        out = None
+        for a in factors:
+            if isinstance(a, sympy.Pow) and a.exp.is_Number and a.exp < 0:
+                base = self.expr(a.base ** (-a.exp))
+                out = self.call("idiv", out or "(1.0, 1.0)", base)
+                continue
+            text = self.expr(a)
+            out = text if out is None else self.call("imul", out, text)
+        return out
+
+    def pow(self, e) -> str:
+        base, exp = e.base, e.exp
+        if exp == sympy.Rational(1, 2):
+            return self.call("isqrt", self.expr(base))
+        if exp.is_Integer:
+            return self.call("ipow_int", self.expr(base), str(int(exp)))
+        if exp.is_Number:
+            return self.call("ipow_real", self.expr(base), repr(float(exp)))
+        return self.call("ipow", self.expr(base), self.expr(exp))
+
+
+def compile_interval(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = ""):
+    """The compiled interval kernel for F = `expr` (cached on disk like the point kernel)."""
+    from fsurf import kernel
+
+    source = generate_source(expr, kernel.gradient(expr), tuple(parameters), equation)
+    return kernel.load_generated(source, "interval").interval
+
+
+def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), equation: str = "") -> str:
+    """The interval kernel's source: bounds of F, Fx, Fy, Fz over a box."""
+    temps, (f, fx, fy, fz) = sympy.cse([expr, *grad], symbols=sympy.numbered_symbols("t"), order="none")
+    names = {c: c.name for c in COORDINATES}
+    names.update({sympy.Symbol(n, real=True): n for n in parameters})
+    printer = IntervalPrinter(names)
+    body = []
+    for symbol, value in temps:
+        body.append(f"    {symbol} = {printer.expr(value)}")
+        names[symbol] = str(symbol)
+    results = [printer.expr(f)]
+    jumps = list(printer.jumps)  # only F's own jumps matter; the gradient's are in the same places
+    results += [printer.expr(v) for v in (fx, fy, fz)]
+    used = sorted(printer.used | {"point"})
+    jump_lines = []
+    if jumps:
+        jump_lines = [
+            f"    if {' or '.join(dict.fromkeys(jumps))}:",
+            "        # F jumps inside the box: its gradient bounds nothing there",
+            "        return f[0], f[1], -math.inf, math.inf, -math.inf, math.inf, -math.inf, math.inf",
+        ]
+    lines = [
+        "# fsurf interval kernel: generated, do not edit.",
+        f"# equation:   {equation or expr}",
+        f"# F(x, y, z): {sympy.sstr(expr)}",
+        "# every value is an interval (lo, hi) that contains F (and its gradient) over the box",
+        f"# inclusion functions: fsurf/interval.py {_SOURCE_HASH}",
+        "import math",
+        "",
+        "from numba import njit",
+        "",
+        f"from fsurf.interval import {', '.join(used)}",
+        "",
+        "",
+        f'@njit("{INTERVAL_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
+        "def interval(xlo, xhi, ylo, yhi, zlo, zhi, p):",
+        '    """Bounds of F, dF/dx, dF/dy, dF/dz over the box [xlo, xhi] × [ylo, yhi] × [zlo, zhi]."""',
+        "    x, y, z = (xlo, xhi), (ylo, yhi), (zlo, zhi)",
+        *[f"    {n} = point(p[{i}])" for i, n in enumerate(parameters)],
+        *body,
+        f"    f = {results[0]}",
+        *jump_lines,
+        f"    fx = {results[1]}",
+        f"    fy = {results[2]}",
+        f"    fz = {results[3]}",
+        "    return f[0], f[1], fx[0], fx[1], fy[0], fy[1], fz[0], fz[1]",
+        "",
+    ]
+    return "\n".join(lines)
