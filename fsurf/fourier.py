@@ -473,7 +473,7 @@ def lanczos(ks, c: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
 # ---- preparing a file: the block the kernel reads -----------------------------------------
 
 HEADER = 16  # floats before a block's data
-_MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT = 0, 1, 4, 7, 10, 13, 14
+_MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT, BOUND = 0, 1, 4, 7, 10, 13, 14, 15  # BOUND: |∇f| ≤ it
 DENSE, SPARSE, SPLINE = 0.0, 1.0, 2.0
 MODE_NAMES = {DENSE: "direct", SPARSE: "direct, sparse", SPLINE: "spline"}
 
@@ -646,6 +646,7 @@ class FourierTerm:
         header[_AUX : _AUX + 3] = pr.aux
         header[_MIRROR] = 0.0 if pr.periodic else 1.0
         header[_COUNT] = pr.count
+        header[BOUND] = self.gradient_bound  # for interval bounds (fsurf.interval.ifourier)
         return np.concatenate([header, pr.data])
 
     @cached_property

@@ -31,6 +31,8 @@ import sympy
 from numba import njit
 
 from fsurf.errors import FsurfError
+from fsurf.fourier import BOUND as _FOURIER_BOUND
+from fsurf.fourier import extract, fourier_eval
 from fsurf.symbols import COORDINATES, Cbrt
 
 INTERVAL_SIGNATURE = "UniTuple(float64, 8)(float64, float64, float64, float64, float64, float64, float64[::1])"
@@ -381,6 +383,19 @@ def iatanh(a):
     return _out(lo, hi)
 
 
+@_inline
+def ifourier(p, off, u, v, w):
+    """A fourier term over a box: its value at the centre ± its Lipschitz bound times the
+    half diagonal, and each gradient component within ± that bound (fsurf.fourier's BOUND)."""
+    bound = p[off + _FOURIER_BOUND]
+    cu, cv, cw = 0.5 * (u[0] + u[1]), 0.5 * (v[0] + v[1]), 0.5 * (w[0] + w[1])
+    f = fourier_eval(p, off, cu, cv, cw)[0]
+    hu, hv, hw = 0.5 * (u[1] - u[0]), 0.5 * (v[1] - v[0]), 0.5 * (w[1] - w[0])
+    r = up(bound * math.sqrt(hu * hu + hv * hv + hw * hw)) + 1e-12 * (abs(f) + bound)  # and rounding
+    g = (-up(bound), up(bound))
+    return (down(f - r), up(f + r)), g, g, g
+
+
 # --- the printer ------------------------------------------------------------------------
 
 # One table from sympy functions to inclusion functions; n-ary min/max fold pairwise.
@@ -504,11 +519,17 @@ def compile_interval(expr: sympy.Expr, parameters: tuple[str, ...] = (), equatio
 
 def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), equation: str = "") -> str:
     """The interval kernel's source: bounds of F, Fx, Fy, Fz over a box."""
-    temps, (f, fx, fy, fz) = sympy.cse([expr, *grad], symbols=sympy.numbered_symbols("t"), order="none")
+    exprs, calls = extract([expr, *grad], parameters)  # the same calls, in the same order, as the point kernel
+    temps, (f, fx, fy, fz) = sympy.cse(exprs, symbols=sympy.numbered_symbols("t"), order="none")
     names = {c: c.name for c in COORDINATES}
     names.update({sympy.Symbol(n, real=True): n for n in parameters})
+    for call in calls:
+        names.update(zip(call.symbols, call.names, strict=True))
     printer = IntervalPrinter(names)
     body = []
+    for slot, call in enumerate(calls, start=len(parameters)):
+        args = ", ".join(printer.expr(a) for a in call.args)
+        body.append(f"    {', '.join(call.names)} = {printer.call('ifourier', 'p', f'int(p[{slot}])', args)}")
     for symbol, value in temps:
         body.append(f"    {symbol} = {printer.expr(value)}")
         names[symbol] = str(symbol)

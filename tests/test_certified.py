@@ -123,3 +123,22 @@ def test_depth_as_accurate_as_the_default(shape):
     both = r.hit & np.isfinite(exact)
     assert both.sum() > 500
     assert np.abs(r.depth[both] - exact[both]).max() < 1e-6 * r.scene.size()
+
+
+def test_fourier_terms_are_bounded_too(tmp_path):
+    """A band-limited field sampled periodically: its series is exact, so the certified
+    render of fourier(...) must match the analytic equation's robust render."""
+    from fsurf import cli
+
+    data = tmp_path / "bl.npz"
+    assert (
+        cli.main(
+            ["sample", "cos(x) + cos(y) + cos(z)", "--grid", "16", "--bounds=-pi:pi", "--periodic", "-o", str(data)]
+        )
+        == 0
+    )
+    view = dict(width=48, height=48, bounds=(-math.pi, math.pi), eye=(7, 5, 9))
+    exact = fsurf.render("cos(x) + cos(y) + cos(z) = 0", **view)
+    r = fsurf.render(f'fourier("{data}", eval=spline) = 0', method="certified", **view)
+    assert (r.hit == exact.hit).all()
+    assert np.abs(r.depth[r.hit] - exact.depth[r.hit]).max() < 1e-6 * r.scene.size()
