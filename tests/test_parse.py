@@ -645,7 +645,8 @@ def test_crlf_line_endings():
         ("size 512 512", "unexpected '512' (write size as: size 512x512)", 1, 10),
         (
             "method 2",
-            "'method' at the start of a statement begins a setting, written like: method robust | newton | monotone | certified",
+            "'method' at the start of a statement begins a setting, written like: "
+            "method robust | newton | monotone | certified",
             1,
             8,
         ),
