@@ -18,6 +18,7 @@ once per distinct term and point, so new data never recompiles a kernel.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import os
@@ -40,7 +41,7 @@ SURFACE_SIGNATURE = "UniTuple(float64, 4)(float64, float64, float64, float64[::1
 MAX_OPERATIONS = 20_000  # beyond this, differentiation has exploded: refuse clearly
 
 _loaded: dict[str, Kernel] = {}
-_lock = threading.Lock()
+_lock = threading.RLock()  # load_generated runs inside compile_surface's hold
 compile_count = 0  # kernels compiled (not loaded from any cache) in this process
 
 
@@ -337,44 +338,35 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     """The compiled kernel for F = `expr`: from memory, from the disk cache, or compiled now."""
     global compile_count
     parameters = tuple(parameters)
-    source, operations, calls = _generate(expr, parameters, equation)
+    source, operations, calls = _generated(expr, parameters, equation)
     terms = tuple(fourier.prepare(call.spec) for call in calls)  # bad data files fail before compiling
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
     with _lock:
-        if digest in _loaded:
-            return _with_data(_loaded[digest], expr, terms)
-        import numba  # noqa: F401  (imported before the clock starts: it is not compile time)
+        if digest not in _loaded:
+            import numba  # noqa: F401  (imported before the clock starts: it is not compile time)
 
-        start = time.perf_counter()
-        folder = cache_dir() / "kernels"
-        path = folder / f"k_{digest}.py"
-        _write_source(folder, path, source)
-        try:
-            module = _import(f"fsurf_kernel_{digest}", path)
-        except Exception:
-            # a corrupted or truncated cache entry (numba's index or data, or the
-            # source): throw this kernel's entries away and compile it afresh
-            for stale in (folder / "__pycache__").glob(f"k_{digest}.*"):
-                stale.unlink(missing_ok=True)
-            path.unlink(missing_ok=True)
-            _write_source(folder, path, source)
-            module = _import(f"fsurf_kernel_{digest}", path)
-        surface = module.surface
-        cached = sum(surface.stats.cache_hits.values()) > 0
-        if not cached:
-            compile_count += 1
-        kernel = Kernel(
-            surface=surface,
-            source=source,
-            expr=expr,
-            parameters=parameters,
-            path=path,
-            compile_s=time.perf_counter() - start,
-            cached=cached,
-            operations=operations,
-        )
-        _loaded[digest] = kernel
-        return _with_data(kernel, expr, terms)
+            start = time.perf_counter()
+            module = load_generated(source, "k")
+            cached = sum(module.surface.stats.cache_hits.values()) > 0
+            if not cached:
+                compile_count += 1
+            _loaded[digest] = Kernel(
+                surface=module.surface,
+                source=source,
+                expr=expr,
+                parameters=parameters,
+                path=Path(module.__file__),
+                compile_s=time.perf_counter() - start,
+                cached=cached,
+                operations=operations,
+            )
+        return _with_data(_loaded[digest], expr, terms)
+
+
+@functools.lru_cache(maxsize=256)
+def _generated(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
+    """`_generate`, remembered: a re-render (a new parameter value, a new camera) skips sympy."""
+    return _generate(expr, parameters, equation)
 
 
 def _with_data(kernel: Kernel, expr: sympy.Expr, terms: tuple) -> Kernel:
@@ -430,6 +422,8 @@ def load_generated(source: str, kind: str):
         try:
             module = _import(f"fsurf_{kind}_{digest}", path)
         except Exception:
+            # a corrupted or truncated cache entry (numba's index or data, or the
+            # source): throw this kernel's entries away and compile it afresh
             for stale in (folder / "__pycache__").glob(f"{kind}_{digest}.*"):
                 stale.unlink(missing_ok=True)
             path.unlink(missing_ok=True)
