@@ -5,9 +5,9 @@ depth first and nearest half first. The interval kernel bounds F and ∇F over
 the box that holds a segment:
 
 - if F's bounds exclude 0, no surface is on the segment: it is skipped;
-- if the bounds of ∇F·d exclude 0, F is monotone there: a sign change between
-  its ends is exactly one root, refined by the point kernel (a certified
-  hit), and no sign change means no root;
+- if the bounds of ∇F·d exclude 0 and F's bounds are finite (no pole), F is
+  monotone there: a sign change between its ends is exactly one root, refined
+  by the point kernel (a certified hit), and no sign change means no root;
 - otherwise the segment is split, until it is shorter than `tol`. Then a sign
   change between its ends or midpoint is a hit (unless refining it makes |F|
   grow: a pole), and no sign change with the midpoint at the bottom of a dip
@@ -108,8 +108,10 @@ def _certified_ray(surface, interval, ox, oy, oz, dx, dy, dz, p, t0, t1, tol, ma
         if not (flo <= 0.0 <= fhi):
             continue  # proven: no surface here (or F is undefined on all of it)
         slope = iadd(iadd(imul((dx, dx), (gxlo, gxhi)), imul((dy, dy), (gylo, gyhi))), imul((dz, dz), (gzlo, gzhi)))
-        if slope[0] > 0.0 or slope[1] < 0.0:
-            # F is monotone along the segment: a root exactly when its ends differ in sign
+        if (slope[0] > 0.0 or slope[1] < 0.0) and -math.inf < flo and fhi < math.inf:
+            # F is monotone along the segment, and bounded, so it has no pole there (tan(x)
+            # has sec² ≥ 1 everywhere yet jumps at each pole): a root exactly when its ends
+            # differ in sign
             fa, ax, ay, az, ga = _at(surface, ox, oy, oz, dx, dy, dz, a, p)
             fb, bx, by, bz, gb = _at(surface, ox, oy, oz, dx, dy, dz, b, p)
             point_evals += 2

@@ -142,3 +142,15 @@ def test_fourier_terms_are_bounded_too(tmp_path):
     r = fsurf.render(f'fourier("{data}", eval=spline) = 0', method="certified", **view)
     assert (r.hit == exact.hit).all()
     assert np.abs(r.depth[r.hit] - exact.depth[r.hit]).max() < 1e-6 * r.scene.size()
+
+
+@pytest.mark.parametrize("equation", ["tan(x) = y", "1/x + 1/y + 1/z = 3", "x^2 + y^2 = z^-2"])
+def test_poles_do_not_hide_roots(equation):
+    """sec² ≥ 1 everywhere, yet tan jumps at its poles: a bounded gradient alone proves nothing.
+    Every hit the robust marcher finds (each is on the surface: tests/stress) is found too."""
+    view = dict(width=48, height=48, bounds=(-2, 2), eye=(4, 3, 5))
+    robust = fsurf.render(equation, **view)
+    r = fsurf.render(equation, method="certified", **view)
+    assert (robust.hit & ~r.hit).sum() == 0
+    both = robust.hit & r.hit
+    assert np.abs(r.depth[both] - robust.depth[both]).max() < 1e-6 * r.scene.size()
