@@ -147,10 +147,17 @@ def test_fourier_terms_are_bounded_too(tmp_path):
 @pytest.mark.parametrize("equation", ["tan(x) = y", "1/x + 1/y + 1/z = 3", "x^2 + y^2 = z^-2"])
 def test_poles_do_not_hide_roots(equation):
     """sec² ≥ 1 everywhere, yet tan jumps at its poles: a bounded gradient alone proves nothing.
-    Every hit the robust marcher finds (each is on the surface: tests/stress) is found too."""
+    Every hit the robust marcher finds (each is on the surface: tests/stress) is found too,
+    never further away (the certified one may find a root beside a pole that robust stepped
+    over), and every certified hit is on the surface."""
     view = dict(width=48, height=48, bounds=(-2, 2), eye=(4, 3, 5))
     robust = fsurf.render(equation, **view)
     r = fsurf.render(equation, method="certified", **view)
+    tol = 1e-6 * r.scene.size()
     assert (robust.hit & ~r.hit).sum() == 0
     both = robust.hit & r.hit
-    assert np.abs(r.depth[both] - robust.depth[both]).max() < 1e-6 * r.scene.size()
+    assert (r.depth[both] <= robust.depth[both] + tol).all()
+    p = r.kernel.parameter_array({})
+    for x, y, z in r.position[r.hit]:
+        f, fx, fy, fz = r.kernel.surface(x, y, z, p)
+        assert abs(f) <= tol * math.sqrt(fx * fx + fy * fy + fz * fz)
