@@ -14,7 +14,7 @@ from __future__ import annotations
 from pygments.lexer import RegexLexer, bygroups, words
 from pygments.token import Comment, Keyword, Name, Number, Operator, Punctuation, String, Text, Whitespace
 
-from fsurf.parse import BUILTIN_FUNCTIONS, CONSTANTS, KEYWORDS, METHODS, SETTINGS_KEYS
+from fsurf.parse import BUILTIN_FUNCTIONS, CONSTANTS, FOURIER, KEYWORDS, METHODS, SETTINGS_KEYS
 
 COORDINATES = ("x", "y", "z")
 ORBIT_KEYS = ("theta", "phi", "distance")
@@ -50,7 +50,7 @@ class FsurfLexer(RegexLexer):
             (_NAME + r"(?=[ \t]*:=)", Name.Variable),
             # numbers before names, so the e of 1e-3 is not the constant e
             (r"(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?", Number),
-            (words(tuple(BUILTIN_FUNCTIONS), suffix=r"\b"), Name.Builtin),
+            (words((*BUILTIN_FUNCTIONS, FOURIER), suffix=r"\b"), Name.Builtin),
             (words(CONSTANTS, suffix=r"\b"), Name.Constant),
             (words(COORDINATES, suffix=r"\b"), Name.Variable.Magic),
             (words(SETTINGS_KEYS + ORBIT_KEYS, suffix=r"(?=[ \t]*=(?!=))"), Name.Attribute),

@@ -42,6 +42,7 @@ from fsurf.errors import FsurfError
 from fsurf.parse import (
     BUILTIN_FUNCTIONS,
     CONSTANTS,
+    FOURIER,
     KEYWORDS,
     METHODS,
     SETTINGS_KEYS,
@@ -786,6 +787,7 @@ def completions(session: Session, text: str, requested: bool = False) -> list[tu
             candidates += [(k, "keyword") for k in KEYWORDS if k not in ("none", "lookat")]
         candidates += [(n, _describe_name(session.env, n)) for n in session.env.names()]
         candidates += [(f, _arity(f)) for f in BUILTIN_FUNCTIONS]
+        candidates.append((FOURIER, "sampled data: fourier(file.npy, terms=…, box=…)"))
         candidates += [(c, "constant") for c in CONSTANTS]
         if re.fullmatch(r"bounds\s+", head):
             candidates.append(("none", "unbounded"))

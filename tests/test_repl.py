@@ -217,6 +217,7 @@ def test_completion_offers_functions_names_keywords_and_commands():
         return [c.text for c in completer.get_completions(Document(text), event)]
 
     assert "sin" in offered("si")
+    assert "fourier" in offered("fou")
     assert {"sin", "sinh", "sign", "size"} <= set(offered("si"))
     assert "size" not in offered("x + si")  # keywords only start a statement
     assert offered("x + wo") == ["wobble"] and offered("rip") == ["ripple"]
