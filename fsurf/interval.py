@@ -32,8 +32,8 @@ from numba import njit
 
 from fsurf.errors import FsurfError
 from fsurf.fourier import BOUND as _FOURIER_BOUND
-from fsurf.fourier import extract, fourier_eval
-from fsurf.symbols import COORDINATES, Cbrt
+from fsurf.fourier import fourier_eval
+from fsurf.symbols import Cbrt
 
 INTERVAL_SIGNATURE = "UniTuple(float64, 8)(float64, float64, float64, float64, float64, float64, float64[::1])"
 _inline = njit(nogil=True, error_model="numpy", cache=True)  # LLVM inlines them into each kernel
@@ -519,12 +519,10 @@ def compile_interval(expr: sympy.Expr, parameters: tuple[str, ...] = (), equatio
 
 def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), equation: str = "") -> str:
     """The interval kernel's source: bounds of F, Fx, Fy, Fz over a box."""
-    exprs, calls = extract([expr, *grad], parameters)  # the same calls, in the same order, as the point kernel
-    temps, (f, fx, fy, fz) = sympy.cse(exprs, symbols=sympy.numbered_symbols("t"), order="none")
-    names = {c: c.name for c in COORDINATES}
-    names.update({sympy.Symbol(n, real=True): n for n in parameters})
-    for call in calls:
-        names.update(zip(call.symbols, call.names, strict=True))
+    from fsurf.kernel import common_parts
+
+    # the same fourier calls, in the same order, as the point kernel: they share `p`
+    calls, temps, (f, fx, fy, fz), names = common_parts(expr, grad, parameters)
     printer = IntervalPrinter(names)
     body = []
     for slot, call in enumerate(calls, start=len(parameters)):

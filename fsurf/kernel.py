@@ -269,15 +269,24 @@ def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     return source, operations
 
 
-def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
-    """(source, operation count, fourier calls): each distinct fourier term is evaluated once."""
-    grad = gradient(expr)
+def common_parts(expr: sympy.Expr, grad, parameters: tuple[str, ...]):
+    """What every generated kernel starts from: the distinct fourier calls (in `p`'s order),
+    sympy's cse over F and ∇F, and the source name of every symbol.
+
+    Returns (calls, temps, (f, fx, fy, fz), names); the point and interval printers both use it.
+    """
     exprs, calls = fourier.extract([expr, *grad], parameters)
-    temps, (f, fx, fy, fz) = sympy.cse(exprs, symbols=sympy.numbered_symbols("t"), order="none")
+    temps, results = sympy.cse(exprs, symbols=sympy.numbered_symbols("t"), order="none")
     names = {c: c.name for c in COORDINATES}
     names.update({sympy.Symbol(n, real=True): n for n in parameters})
     for call in calls:
         names.update(zip(call.symbols, call.names, strict=True))
+    return calls, temps, results, names
+
+
+def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
+    """(source, operation count, fourier calls): each distinct fourier term is evaluated once."""
+    calls, temps, (f, fx, fy, fz), names = common_parts(expr, gradient(expr), parameters)
     printer = Printer(names)
     slots = range(len(parameters), len(parameters) + len(calls))
     evaluations = []
