@@ -107,19 +107,21 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _scene_statements(args) -> str:
-    """The scene options as statements of the language, one a line."""
-    lines = []
+def _scene_statements(args) -> list[tuple[str, str]]:
+    """The scene options as statements of the language: (the option, its statement)."""
+    out = []
     for option, statement in SCENE_OPTIONS.items():
         value = getattr(args, option[2:].replace("-", "_"))
         if value is not None:
-            lines.append(f"{statement} {value}")
+            out.append((option, f"{statement} {value}"))
     orbit = [f"{o[2:]}={getattr(args, o[2:])}" for o in ORBIT_OPTIONS if getattr(args, o[2:]) is not None]
     if orbit:
-        lines.append("orbit " + ", ".join(orbit))
+        out.append(
+            ("/".join(o for o in ORBIT_OPTIONS if getattr(args, o[2:]) is not None), "orbit " + ", ".join(orbit))
+        )
     if args.set:
-        lines.append("set " + ", ".join(args.set))
-    return "\n".join(lines)
+        out.append(("--set", "set " + ", ".join(args.set)))
+    return out
 
 
 def _print_stats(stats: dict, out=sys.stdout) -> None:
@@ -142,9 +144,8 @@ def _render(args) -> int:
 
     start = time.perf_counter()
     scene = scene_from_text(args.equation)
-    options = _scene_statements(args)
-    if options:  # applied after the equation's own statements, so they win
-        for statement in parse(options, scene.env, source="options")[0]:
+    for option, text in _scene_statements(args):  # after the equation's own statements, so they win
+        for statement in parse(text, scene.env, source=option)[0]:
             scene = scene.apply(statement)
     if args.show_code:
         if scene.equation is None:

@@ -80,3 +80,9 @@ def test_a_full_disk_is_a_clear_message_and_leaves_nothing(tmp_path, monkeypatch
     assert "space" in err
     assert target.read_bytes() == b"the old image"  # the old file survives
     assert [p.name for p in tmp_path.iterdir()] == ["out.png"]  # no temporary file left
+
+
+def test_an_option_error_names_the_option(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["render", "x = 0", "--eye", "1,2", "-o", "out.png"]) == 2
+    assert capsys.readouterr().err.startswith("error: --eye: ")
