@@ -67,6 +67,11 @@ def _render(equation, pixels, bounds, eye, method, step=None):
     return r, time.perf_counter() - start
 
 
+def _evals(r) -> float:
+    """Evaluations per ray: point and (for certified) interval ones together."""
+    return r.stats["evals_per_ray_mean"] + r.stats.get("interval_evals_per_ray_mean", 0.0)
+
+
 def run(quick: bool = False, previous=None, log=print) -> list[Table]:
     pixels = 64 if quick else 160
     cost = Table(
@@ -87,7 +92,7 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
                     equation=equation,
                     method=method,
                     frame_s=seconds,
-                    evals=r.stats["evals_per_ray_mean"],
+                    evals=_evals(r),
                     hits=r.stats["hit_fraction"],
                 )
             )
@@ -123,7 +128,7 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
                         method=method,
                         max_step=step,
                         frame_s=seconds,
-                        evals=r.stats["evals_per_ray_mean"] + r.stats.get("interval_evals_per_ray_mean", 0.0),
+                        evals=_evals(r),
                         missed=missed.sum() / max(np.isfinite(depth).sum(), 1),
                     )
                 )
