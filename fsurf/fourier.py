@@ -33,6 +33,7 @@ x_i = lo + i·(hi−lo)/N; other data includes both ends, x_i = lo + i·(hi−lo
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import math
@@ -286,38 +287,40 @@ def _check_shape(shape, shown: str) -> None:
         raise FsurfError(f"'{shown}' has shape {tuple(shape)}; fourier() needs at least 2 samples along each axis")
 
 
-def _read(file: str, shown: str) -> np.ndarray:
+@contextlib.contextmanager
+def _load_errors(shown: str):
+    """NumPy's load failures as one clear sentence each."""
     try:
-        return np.load(file, allow_pickle=False)
+        yield
     except MemoryError:
         raise FsurfError(f"'{shown}' is too large for memory") from None
     except (ValueError, EOFError) as err:
         if "Object arrays" in str(err) or "pickled" in str(err):
             raise FsurfError(f"'{shown}' holds Python objects (a pickled array), which fsurf does not load") from None
         raise FsurfError(f"'{shown}' is damaged: {err}") from None
+
+
+def _read(file: str, shown: str) -> np.ndarray:
+    with _load_errors(shown):
+        return np.load(file, allow_pickle=False)
 
 
 def _read_npz(file: str, shown: str):
     try:
-        with zipfile.ZipFile(file) as zf:
-            names = [n[:-4] for n in zf.namelist() if n.endswith(".npy")]
-            if "data" not in names:
-                held = ", ".join(sorted(names)) or "nothing"
-                raise FsurfError(f"'{shown}' has no array named 'data' (it holds {held})")
-            with zf.open("data.npy") as fh:
-                _check_header(fh, shown, "")
-        with np.load(file, allow_pickle=False) as npz:
-            values = npz["data"]
-            box = npz["box"] if "box" in npz.files else None
-            periodic = npz["periodic"] if "periodic" in npz.files else None
+        with _load_errors(shown):
+            with zipfile.ZipFile(file) as zf:
+                names = [n[:-4] for n in zf.namelist() if n.endswith(".npy")]
+                if "data" not in names:
+                    held = ", ".join(sorted(names)) or "nothing"
+                    raise FsurfError(f"'{shown}' has no array named 'data' (it holds {held})")
+                with zf.open("data.npy") as fh:
+                    _check_header(fh, shown, "")
+            with np.load(file, allow_pickle=False) as npz:
+                values = npz["data"]
+                box = npz["box"] if "box" in npz.files else None
+                periodic = npz["periodic"] if "periodic" in npz.files else None
     except zipfile.BadZipFile:
         raise FsurfError(f"'{shown}' is damaged: not a valid .npz (zip) file") from None
-    except MemoryError:
-        raise FsurfError(f"'{shown}' is too large for memory") from None
-    except (ValueError, EOFError) as err:
-        if "Object arrays" in str(err) or "pickled" in str(err):
-            raise FsurfError(f"'{shown}' holds Python objects (a pickled array), which fsurf does not load") from None
-        raise FsurfError(f"'{shown}' is damaged: {err}") from None
     if box is not None:
         box = _file_box(box, shown)
     if periodic is not None:
