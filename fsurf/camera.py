@@ -85,18 +85,21 @@ class Orbit:
 Camera = Pinhole | Orbit
 
 
-def rays(camera: Camera, width: int, height: int, jitter: tuple[float, float] = (0.5, 0.5)):
+def rays(camera: Camera, width: int, height: int, jitter: tuple[float, float] = (0.5, 0.5), window=None):
     """Origins and unit directions, (height, width, 3) each, for every pixel.
 
     `jitter` is where in each pixel the ray passes: (0.5, 0.5) is the centre;
-    supersampling passes other sub-pixel positions.
+    supersampling passes other sub-pixel positions. `window` (x0, y0, x1, y1)
+    gives only those columns x0:x1 and rows y0:y1 of the image, ray for ray the
+    same as the whole image's, so tiles assemble into the untiled render.
     """
     if not 0 < camera.fov < 180:
         raise FsurfError(f"the field of view must be between 0 and 180 degrees, got {camera.fov:g}")
     eye, right, up, forward = camera.basis()
     focal = (height / 2) / math.tan(math.radians(camera.fov) / 2)
-    u = np.arange(width, dtype=np.float64) + jitter[1] - width / 2
-    v = height / 2 - (np.arange(height, dtype=np.float64) + jitter[0])
+    x0, y0, x1, y1 = window or (0, 0, width, height)
+    u = np.arange(x0, x1, dtype=np.float64) + jitter[1] - width / 2
+    v = height / 2 - (np.arange(y0, y1, dtype=np.float64) + jitter[0])
     d = u[None, :, None] * right + v[:, None, None] * up + focal * forward
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     origins = np.broadcast_to(eye, d.shape).copy()

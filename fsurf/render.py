@@ -174,9 +174,20 @@ def normalise_bounds(bounds):
     raise FsurfError(f"bounds must be a pair (lo, hi) or three pairs, got {bounds!r}")
 
 
-def render_scene(scene: Scene, progress: Callable[[float], None] | None = None, parse_s: float = 0.0) -> Render:
-    """March and shade a Scene; the kernel comes from memory or the disk cache when it can."""
+def render_scene(
+    scene: Scene, progress: Callable[[float], None] | None = None, parse_s: float = 0.0, window=None
+) -> Render:
+    """March and shade a Scene; the kernel comes from memory or the disk cache when it can.
+
+    `window` (x0, y0, x1, y1) renders only that part of the image (a tile): its
+    pixels equal the same pixels of the whole render.
+    """
     scene.check()
+    if window is not None:
+        x0, y0, x1, y1 = (int(v) for v in window)
+        if not (0 <= x0 < x1 <= scene.width and 0 <= y0 < y1 <= scene.height):
+            raise FsurfError(f"the window {window} is not inside the {scene.width}x{scene.height} image")
+        window = (x0, y0, x1, y1)
     t0 = time.perf_counter()
     equation = scene.equation
     names = tuple(sorted(s.name for s in equation.expr.free_symbols if s not in COORDINATES))
@@ -204,7 +215,7 @@ def render_scene(scene: Scene, progress: Callable[[float], None] | None = None, 
 
     def march_pass(jitter):
         nonlocal done
-        origins, dirs = cameras.rays(scene.camera, w, h, jitter)
+        origins, dirs = cameras.rays(scene.camera, w, h, jitter, window)
         report = None if progress is None else (lambda f: progress((done + f) / total_passes))
         if interval is not None:
             t, grad, both, proven = certified.march(
