@@ -68,7 +68,10 @@ KEYWORDS = (
     "size", "bounds", "eye", "look_at", "lookat", "up", "fov", "orbit",
     "method", "front", "back", "background", "aa", "set", "save", "none",
 )  # fmt: skip
-SETTINGS_KEYS = ("max_steps", "min_step", "max_step", "tol", "max_distance")
+MARCH_KEYS = ("max_steps", "min_step", "max_step", "tol", "max_distance")
+# work-skipping optimisations, on (1) by default; `set polynomial=0` turns one off (benchmarks compare both)
+SWITCH_KEYS = ("polynomial", "adaptive_aa", "skip_empty")
+SETTINGS_KEYS = MARCH_KEYS + SWITCH_KEYS
 METHODS = ("robust", "newton", "monotone", "certified")
 _ORBIT_KEYS = ("theta", "phi", "distance")
 _COLOURS = {
@@ -540,7 +543,10 @@ class _Builder(Interpreter):
         values = self._assignments(tree, SETTINGS_KEYS, "setting")
         for assignment in tree.children[1:]:
             key = str(assignment.children[0])
-            if values[key] <= 0:
+            if key in SWITCH_KEYS:
+                if values[key] not in (0, 1):
+                    raise self.fail(f"{key} is a switch: 1 (on) or 0 (off), got {values[key]:g}", assignment)
+            elif values[key] <= 0:
                 raise self.fail(f"{key} must be greater than 0, got {values[key]:g}", assignment)
         return self._setting(tree, values)
 

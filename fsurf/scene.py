@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from fsurf.camera import Camera, Orbit, Pinhole
 from fsurf.errors import FsurfError
 from fsurf.march import METHODS, MarchSettings
-from fsurf.parse import Definition, Env, Equation, Save, Setting
+from fsurf.parse import SWITCH_KEYS, Definition, Env, Equation, Save, Setting
 from fsurf.shade import BACK, FRONT
 
 Bounds = tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | None
@@ -133,6 +133,12 @@ class Scene:
             max_steps=int(o.get("max_steps", MAX_STEPS)),
             max_distance=float(o.get("max_distance", REACH * s)),
         )
+
+    def switch(self, name: str) -> bool:
+        """Whether a work-skipping optimisation (parse.SWITCH_KEYS) is on; all are on by default."""
+        if name not in SWITCH_KEYS:
+            raise KeyError(name)
+        return bool(self.settings.get(name, 1))
 
     def describe(self) -> str:
         """The scene as statements of the language (what `:show` prints)."""

@@ -16,6 +16,7 @@ from fsurf.parse import (
     BUILTIN_FUNCTIONS,
     CONSTANTS,
     KEYWORDS,
+    MARCH_KEYS,
     METHODS,
     SETTINGS_KEYS,
     Definition,
@@ -492,8 +493,17 @@ def test_aa():
 
 def test_set():
     assert setting("set max_steps=500, tol=1e-9") == ("set", {"max_steps": 500.0, "tol": 1e-09})
-    assert SETTINGS_KEYS == ("max_steps", "min_step", "max_step", "tol", "max_distance")
-    for key in SETTINGS_KEYS:
+    assert SETTINGS_KEYS == (
+        "max_steps",
+        "min_step",
+        "max_step",
+        "tol",
+        "max_distance",
+        "polynomial",
+        "adaptive_aa",
+        "skip_empty",
+    )
+    for key in MARCH_KEYS:
         assert setting(f"set {key} = 2") == ("set", {key: 2.0})
     assert where("set tool=1") == ("unknown setting 'tool' — did you mean 'tol'?", 1, 5)
     assert where("set tol=0") == ("tol must be greater than 0, got 0", 1, 5)
@@ -752,3 +762,12 @@ def test_any_input_gives_statements_or_a_located_error(pieces):
         assert err.message and err.text == text
         assert 1 <= err.line <= max(1, len(text.splitlines())) and err.column >= 1
         assert "^" in str(err).splitlines()[-1]
+
+
+def test_switches_take_zero_or_one():
+    from fsurf.render import scene_from_text
+
+    scene = scene_from_text("x^2+y^2+z^2=1; set polynomial=0, tol=1e-8")
+    assert not scene.switch("polynomial") and scene.switch("adaptive_aa") and scene.switch("skip_empty")
+    with pytest.raises(FsurfError, match="polynomial is a switch: 1 \\(on\\) or 0 \\(off\\), got 2"):
+        parse("set polynomial=2", Env())
