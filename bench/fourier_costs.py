@@ -8,21 +8,30 @@ Three parts, on the octahedron field |x| + |y| + |z| − 1 sampled over
 1. ns per call of `fsurf.fourier.fourier_eval` for eval=direct (the full
    series), eval=spline and terms=125 (lowest, the paper's 5³) at 5³, 32³ and
    64³ samples: a compiled loop over 1000 points in the box, repeated, the
-   fastest of 5 runs (the machine is shared: the minimum is the evaluator's
-   own cost, the rest is other people's work), one thread. "random" points jump around the box; "ray" points
-   follow a line, as a march does. A scalar multiply-add loop calibrates the
-   machine (this one is small and shared, so its speed varies).
-2. The 64³ full series (spline) rendered at 512×512: seconds cold (load,
+   median and the fastest of 7 runs, one thread. "random" points jump around
+   the box; "ray" points follow a line, as a march does, and "chained" ones
+   also wait for the previous result, as a march's steps do (latency rather
+   than throughput; splines only). "spline, before" is the scalar tricubic
+   evaluator fsurf had before its vectorised one (kept here only, reading the
+   same grid), timed in turns with it so both see the same load. A scalar
+   multiply-add loop calibrates the machine (this one is small and shared, so
+   its speed varies).
+2. The spline's error against the exact series at 32³ and 64³ for each
+   upsampling factor (2×, 3×, 4× and the default): the largest error in f on
+   random points in the box relative to max |f|, in |∇f| and in ∇f relative to
+   max |∇f|, and the grid's memory.
+3. The 64³ full series (spline) rendered at 512×512: seconds cold (load,
    prepare, compile) and warm (the fastest of 3), and peak memory (tracemalloc's peak of Python
    and NumPy allocations, and the process's peak RSS) in a fresh process,
    beside the same render of the analytic octahedron.
-3. The paper's 125-term octahedron (32³, terms=125, select=lowest) at
+4. The paper's 125-term octahedron (32³, terms=125, select=lowest) at
    500×500, beside the 116 s per frame of the paper's table (another machine).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -47,14 +56,156 @@ CAMERA = dict(eye=(2.4, 1.8, 3.0), look_at=(0, 0, 0), fov=40)
 PAPER_SECONDS_500 = 116.0
 
 
-@njit(nogil=True)
-def _loop(p, points, reps):
-    s = 0.0
-    for _ in range(reps):
-        for n in range(points.shape[0]):
-            f, fx, fy, fz = fourier.fourier_eval(p, 0, points[n, 0], points[n, 1], points[n, 2])
-            s += f + fx + fy + fz
-    return s
+def _timing_loop(evaluate, chained: bool):
+    """A compiled loop calling `evaluate` at every point, reps times.
+
+    Chained, each point waits for the previous result (x + 0·s), as a march's
+    steps do: that measures latency; otherwise calls overlap (throughput).
+    """
+
+    @njit(nogil=True)
+    def loop(p, points, reps):
+        s = 0.0
+        for _ in range(reps):
+            for n in range(points.shape[0]):
+                x = points[n, 0] + 0.0 * s if chained else points[n, 0]
+                f, fx, fy, fz = evaluate(p, 0, x, points[n, 1], points[n, 2])
+                s += f + fx + fy + fz
+        return s
+
+    return loop
+
+
+_loop = _timing_loop(fourier.fourier_eval, False)
+_loop_chained = _timing_loop(fourier.fourier_eval, True)
+
+
+# ---- the spline evaluator as it was before it was vectorised (for comparison only) ----------
+# A called (not inlined) fourier_eval that counts references to p on every
+# call, and scalar code that numba does not vectorise; it reads the same block
+# layout as fsurf's evaluator.
+
+_jit = functools.partial(njit, nogil=True, error_model="numpy", fastmath={"contract"})
+SIXTH = 1.0 / 6.0
+HEADER = fourier.HEADER
+_LO, _SCALE, _SHAPE, _AUX, _MIRROR = fourier._LO, fourier._SCALE, fourier._SHAPE, fourier._AUX, fourier._MIRROR
+U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
+
+
+@_jit(inline="always")
+def _old_locate(u, q, mirrored):
+    """Fine-grid coordinate → (cell j in 0 … q−1, t in [0, 1], dr/du), folding periods and mirrors."""
+    period = 2.0 * q if mirrored else q
+    r = u
+    if not 0.0 <= r < period:
+        r = u - math.floor(u / period) * period
+    sign = 1.0
+    if r > q:  # the mirrored half of the period
+        r = period - r
+        sign = -1.0
+    j = min(max(int(r), 0), int(q) - 1)
+    t = min(max(r - j, 0.0), 1.0)
+    return j, t, sign
+
+
+@_jit(inline="always")
+def _old_weights(t):
+    """Cubic B-spline weights at t in [0, 1] for nodes j−1 … j+2, and their derivatives."""
+    s = 1.0 - t
+    t2 = t * t
+    t3 = t2 * t
+    w = (
+        s * s * s * SIXTH,
+        (3.0 * t3 - 6.0 * t2 + 4.0) * SIXTH,
+        (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) * SIXTH,
+        t3 * SIXTH,
+    )
+    d = (-0.5 * s * s, 1.5 * t2 - 2.0 * t, -1.5 * t2 + t + 0.5, 0.5 * t2)
+    return w, d
+
+
+@_jit(inline="always")
+def _old_plane(p, i, nz, wy, dy):
+    """One x plane's 4 × 4 (y, z) nodes summed over y: (Σ wy c, Σ dy c), each 4 values along z.
+
+    `i` and `nz` are unsigned (see U1).
+    """
+    j = i + nz
+    k = j + nz
+    m = k + nz
+    c0, c1, c2, c3 = p[i], p[j], p[k], p[m]
+    a0 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
+    b0 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
+    c0, c1, c2, c3 = p[i + U1], p[j + U1], p[k + U1], p[m + U1]
+    a1 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
+    b1 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
+    c0, c1, c2, c3 = p[i + U2], p[j + U2], p[k + U2], p[m + U2]
+    a2 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
+    b2 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
+    c0, c1, c2, c3 = p[i + U3], p[j + U3], p[k + U3], p[m + U3]
+    a3 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
+    b3 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
+    return (a0, a1, a2, a3), (b0, b1, b2, b3)
+
+
+@_jit(inline="always")
+def _old_combine(w, a, b, c, d):
+    """w[0] a + w[1] b + w[2] c + w[3] d for 4-vectors a … d."""
+    return (
+        w[0] * a[0] + w[1] * b[0] + w[2] * c[0] + w[3] * d[0],
+        w[0] * a[1] + w[1] * b[1] + w[2] * c[1] + w[3] * d[1],
+        w[0] * a[2] + w[1] * b[2] + w[2] * c[2] + w[3] * d[2],
+        w[0] * a[3] + w[1] * b[3] + w[2] * c[3] + w[3] * d[3],
+    )
+
+
+@_jit(inline="always")
+def _old_dot4(w, a):
+    return w[0] * a[0] + w[1] * a[1] + w[2] * a[2] + w[3] * a[3]
+
+
+@_jit
+def _old_spline(p, off, x, y, z):
+    """The tricubic B-spline of the resampled interpolant, with its analytic gradient."""
+    sx, sy, sz = p[off + _SCALE], p[off + _SCALE + 1], p[off + _SCALE + 2]
+    u, v, w = (x - p[off + _LO]) * sx, (y - p[off + _LO + 1]) * sy, (z - p[off + _LO + 2]) * sz
+    if not (u - u == 0.0 and v - v == 0.0 and w - w == 0.0):
+        return math.nan, math.nan, math.nan, math.nan
+    mirrored = p[off + _MIRROR] != 0.0
+    jx, tx, gx = _old_locate(u, p[off + _AUX], mirrored)
+    jy, ty, gy = _old_locate(v, p[off + _AUX + 1], mirrored)
+    jz, tz, gz = _old_locate(w, p[off + _AUX + 2], mirrored)
+    ny, nz = int(p[off + _SHAPE + 1]), int(p[off + _SHAPE + 2])
+    wx, dx = _old_weights(tx)
+    wy, dy = _old_weights(ty)
+    wz, dz = _old_weights(tz)
+    plane, stride = np.uint64(ny * nz), np.uint64(nz)
+    i = np.uint64(off + HEADER + (jx * ny + jy) * nz + jz)
+    # four x planes, each summed over y, leaving 4 values along z
+    s0, t0 = _old_plane(p, i, stride, wy, dy)
+    s1, t1 = _old_plane(p, i + plane, stride, wy, dy)
+    s2, t2 = _old_plane(p, i + plane + plane, stride, wy, dy)
+    s3, t3 = _old_plane(p, i + plane + plane + plane, stride, wy, dy)
+    val = _old_combine(wx, s0, s1, s2, s3)
+    valx = _old_combine(dx, s0, s1, s2, s3)
+    valy = _old_combine(wx, t0, t1, t2, t3)
+    f = _old_dot4(wz, val)
+    return f, _old_dot4(wz, valx) * gx * sx, _old_dot4(wz, valy) * gy * sy, _old_dot4(dz, val) * gz * sz
+
+
+@_jit
+def _old_fourier_eval(p, off, x, y, z):
+    """The dispatch as it was: a called function, which passes p itself to the evaluators."""
+    mode = p[off + fourier._MODE]
+    if mode == fourier.SPLINE:
+        return _old_spline(p, off, x, y, z)
+    if mode == fourier.DENSE:
+        return fourier._dense(p, off, x, y, z)
+    return fourier._sparse(p, off, x, y, z)
+
+
+_loop_before = _timing_loop(_old_fourier_eval, False)
+_loop_before_chained = _timing_loop(_old_fourier_eval, True)
 
 
 @njit(nogil=True)
@@ -80,19 +231,21 @@ def octahedron_file(folder: Path, n: int) -> Path:
     return path
 
 
-def ns_per_eval(term: fourier.FourierTerm, points: np.ndarray, runs: int = 5) -> float:
-    """The fastest ns per call of `runs` timed loops (each at least ~0.2 s, or one pass)."""
-    p = term.block
-    start = time.perf_counter()
-    _loop(p, points[:10], 1)
-    one = (time.perf_counter() - start) / 10
-    reps = max(1, int(0.2 / max(one * len(points), 1e-9)))
-    times = []
-    for _ in range(runs):
+def ns_per_eval(loops, p: np.ndarray, points: np.ndarray, runs: int = 7) -> list[list[float]]:
+    """ns per call of each compiled loop over `points`, `runs` times in turns (each run ~0.1 s, or one pass)."""
+    reps = []
+    for loop in loops:
         start = time.perf_counter()
-        _loop(p, points, reps)
-        times.append((time.perf_counter() - start) / (reps * len(points)))
-    return min(times) * 1e9
+        loop(p, points[:10], 1)
+        one = (time.perf_counter() - start) / 10
+        reps.append(max(1, int(0.1 / max(one * len(points), 1e-9))))
+    times = [[] for _ in loops]
+    for _ in range(runs):
+        for loop, n, out in zip(loops, reps, times, strict=True):
+            start = time.perf_counter()
+            loop(p, points, n)
+            out.append((time.perf_counter() - start) / (n * len(points)) * 1e9)
+    return times
 
 
 def calibration_ns() -> float:
@@ -112,15 +265,57 @@ def evaluation_costs(folder: Path, quick: bool, log=print) -> None:
     t = np.linspace(0, 1, 1000)[:, None]
     ray = np.array([-1.4, -1.3, 1.1]) + t * np.array([2.8, 2.5, -2.4])
     log(f"calibration: {calibration_ns():.2f} ns per 8 multiply-adds (8 chains); idle 3 GHz core ≈ 2.5")
-    log(f"{'samples':>8} {'mode':>11} {'terms':>9} {'stored':>10} {'ns random':>10} {'ns ray':>9}")
+    log("ns per evaluation (value and gradient), median (fastest) of the runs, one thread")
+    columns = ("ns random", "ns ray", "ray, chained")
+    log(f"{'samples':>8} {'mode':>15} {'terms':>9} {'stored':>10} " + " ".join(f"{c:>14}" for c in columns))
     for n in SIZES if not quick else SIZES[:2]:
         path = octahedron_file(folder, n)
         for mode, options in MODES.items():
             term = fourier.series(path, **options)
-            count = len(random) if term.prepared.terms < 10_000 else (40 if term.prepared.terms < 10**6 else 4)
-            costs = [ns_per_eval(term, pts[:count], runs=5 if count > 100 else 1) for pts in (random, ray)]
+            spline = term.prepared.mode == fourier.SPLINE
+            terms = term.prepared.terms
+            count = len(random) if spline or terms < 10_000 else (40 if terms < 10**6 else 4)
+            loops = (_loop, _loop_before) if spline else (_loop,)
+            runs = 7 if count > 100 else 1
+            costs = [ns_per_eval(loops, term.block, pts[:count], runs) for pts in (random, ray)]
+            if spline:
+                costs.append(ns_per_eval((_loop_chained, _loop_before_chained), term.block, ray, runs))
             stored = f"{term.block.nbytes / 2**20:.2f} MiB"
-            log(f"{n:>6}³ {mode:>11} {term.prepared.terms:>9} {stored:>10} {costs[0]:>10.0f} {costs[1]:>9.0f}")
+            for j, label in enumerate(("spline", "spline, before") if spline else (mode,)):
+                cells = " ".join(f"{f'{np.median(c[j]):.0f} ({min(c[j]):.0f})':>14}" for c in costs)
+                log(f"{n:>6}³ {label:>15} {term.prepared.terms:>9} {stored:>10} {cells}")
+            if spline:
+                ratios = " ".join(f"{np.median(c[1]) / np.median(c[0]):>13.1f}×" for c in costs)
+                log(f"{'':>8} {'before/after':>15} {'':>9} {'':>10} {ratios}")
+
+
+def spline_errors(folder: Path, quick: bool, log=print) -> None:
+    """The spline against the exact series at 32³ and 64³, for each upsampling factor."""
+    rng = np.random.default_rng(2)
+    points = rng.uniform(*BOUNDS, size=(300, 3))
+    log("spline error against the exact series (max over 300 random points in the box)")
+    log(f"{'samples':>8} {'upsample':>10} {'grid':>16} {'stored':>10} {'f / max|f|':>11} "
+        f"{'|∇f| / max':>11} {'∇f / max':>10}")  # fmt: skip
+    for n in SIZES[1:2] if quick else SIZES[1:]:
+        path = octahedron_file(folder, n)
+        exact_f, exact_g = fourier.series(path, eval="direct").evaluate(points)
+        scale = np.abs(np.load(path)["data"]).max()
+        exact_norm = np.linalg.norm(exact_g, axis=1)
+        default = fourier.default_upsample((n,) * 3, False)
+        for s in (2, 3, 4):
+            term = fourier.series(path, eval="spline", upsample=s)
+            f, g = term.evaluate(points)
+            errors = (
+                np.abs(f - exact_f).max() / scale,
+                np.abs(np.linalg.norm(g, axis=1) - exact_norm).max() / exact_norm.max(),
+                np.abs(g - exact_g).max() / np.abs(exact_g).max(),
+            )
+            grid = " × ".join(map(str, term.prepared.shape))
+            label = f"{s}×" + (" (default)" if s == default else "")
+            log(
+                f"{n:>6}³ {label:>10} {grid:>16} {term.block.nbytes / 2**20:>6.1f} MiB "
+                f"{errors[0]:>11.1e} {errors[1]:>11.1e} {errors[2]:>10.1e}"
+            )
 
 
 def render_costs(folder: Path, log=print) -> None:
@@ -235,6 +430,7 @@ def main(argv=None) -> int:
         folder = Path(tmp)
         print(f"machine: {os.cpu_count()} CPUs; numba threads {__import__('numba').get_num_threads()}")
         evaluation_costs(folder, args.quick)
+        spline_errors(folder, args.quick)
         if not args.quick:
             render_costs(folder)
         paper_octahedron(folder, args.quick)

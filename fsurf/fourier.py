@@ -48,7 +48,10 @@ from pathlib import Path
 
 import numpy as np
 import sympy
+from llvmlite import ir
 from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from fsurf.errors import FsurfError
 from fsurf.symbols import COORDINATES
@@ -62,8 +65,14 @@ SELECTS = ("largest", "lowest")
 EVALS = ("spline", "direct")
 DAMPINGS = ("none", "lanczos")
 DIRECT_MAX_TERMS = 9**3  # series this small are summed exactly by default
-FINE_UPSAMPLE, COARSE_UPSAMPLE = 4, 2  # spline grid refinement: 4× up to 48 samples an axis, 2× above
-FINE_UPSAMPLE_MAX_SAMPLES = 48
+# The spline grid's default refinement: the finest of 4×, 3×, 2× whose grid
+# stays within SPLINE_NODES (64 MiB of float64). On the octahedron distance
+# field (`python -m bench.fourier_costs`) the error in f relative to max |f| is
+# about 4e-6 at 4×, 6e-6 (64³) to 1.4e-5 (32³) at 3×, and 4e-5 (64³) to 1e-4
+# (32³) at 2×. So: 4× up to 51 samples an axis, 3× up to 67 (54 MiB at 64³),
+# 2× above (130 MiB at 128³, where 3× would take 430 MiB).
+DEFAULT_UPSAMPLES = (4, 3, 2)
+SPLINE_NODES = 2**23
 MAX_UPSAMPLE = 16
 MAX_TERMS = 10**8
 PREPARE_BYTES_PER_NODE = 56  # spline grid passes: complex padded spectrum + real output + result
@@ -534,7 +543,7 @@ def _prepare_cached(file, mtime_ns, size, periodic, terms, select, eval_mode, up
             return _direct(ks, c, mask, periodic, samples)
         values = _samples_of(ks, c, m, periodic, samples)  # the truncated series, to spline
         damp = False
-    s = upsample or (FINE_UPSAMPLE if max(samples) <= FINE_UPSAMPLE_MAX_SAMPLES else COARSE_UPSAMPLE)
+    s = upsample or default_upsample(samples, periodic)
     q = tuple(s * (n if periodic else n - 1) for n in samples)
     _check_memory(math.prod(n + 3 for n in q) * PREPARE_BYTES_PER_NODE, free, text)
     grid = values
@@ -544,6 +553,14 @@ def _prepare_cached(file, mtime_ns, size, periodic, terms, select, eval_mode, up
     slope = tuple(float(np.abs(np.diff(grid, axis=a)).max()) for a in range(3))
     n_terms = int(np.count_nonzero(mask)) if terms is not None else math.prod(len(frequencies(k)) for k in m)
     return Prepared(SPLINE, periodic, samples, grid.shape, tuple(map(float, q)), 0, grid.ravel(), n_terms, s, slope)
+
+
+def default_upsample(samples, periodic: bool) -> int:
+    """The finest refinement in DEFAULT_UPSAMPLES whose spline grid has at most SPLINE_NODES nodes."""
+    for s in DEFAULT_UPSAMPLES:
+        if math.prod(s * (n if periodic else n - 1) + 3 for n in samples) <= SPLINE_NODES:
+            return s
+    return DEFAULT_UPSAMPLES[-1]
 
 
 def _check_memory(need: int, free: int | None, text: str) -> None:
@@ -731,18 +748,37 @@ _jit = functools.partial(njit, nogil=True, error_model="numpy", fastmath={"contr
 SIXTH = 1.0 / 6.0
 # Unsigned offsets index the spline grid: numba then skips the negative-index
 # wraparound, and the loads are about a third cheaper.
-_U1, _U2, _U3 = np.uint64(1), np.uint64(2), np.uint64(3)
+_U1, _U2 = np.uint64(1), np.uint64(2)
 
 
-@_jit(cache=True)
+@_jit(inline="always")
 def fourier_eval(p, off, x, y, z):
-    """(f, ∂f/∂x, ∂f/∂y, ∂f/∂z) of the block at p[off:], at the world point (x, y, z)."""
+    """(f, ∂f/∂x, ∂f/∂y, ∂f/∂z) of the block at p[off:], at the world point (x, y, z).
+
+    Inlined into each caller (the generated kernels): a test of the block's
+    mode and one call that gets a borrowed view of `p`, so an evaluation counts
+    no references to `p` (atomic updates that a render's threads would fight
+    over; they cost about a third of a spline evaluation even on one thread).
+    """
     mode = p[off + _MODE]
+    q = _borrowed(p)  # passing p itself to a call would count references to it on every evaluation
     if mode == SPLINE:
-        return _spline(p, off, x, y, z)
+        return _spline(q, off, x, y, z)
     if mode == DENSE:
-        return _dense(p, off, x, y, z)
-    return _sparse(p, off, x, y, z)
+        return _dense(q, off, x, y, z)
+    return _sparse(q, off, x, y, z)
+
+
+@intrinsic
+def _borrowed(typingctx, array):
+    """`array` without its reference count, for calls that only read it while the caller holds it."""
+
+    def codegen(context, builder, signature, args):
+        view = context.make_array(signature.args[0])(context, builder, args[0])
+        view.meminfo = cgutils.get_null_value(view.meminfo.type)
+        return view._getvalue()
+
+    return array(array), codegen
 
 
 @_jit(inline="always")
@@ -842,13 +878,11 @@ def _sparse(p, off, x, y, z):
     return f, gx * p[off + _SCALE], gy * p[off + _SCALE + 1], gz * p[off + _SCALE + 2]
 
 
-@_jit(inline="always")
-def _locate(u, q, mirrored):
-    """Fine-grid coordinate → (cell j in 0 … q−1, t in [0, 1], dr/du), folding periods and mirrors."""
+@_jit
+def _fold(u, q, mirrored):
+    """A fine-grid coordinate outside 0 ≤ u < q → (cell, t, dr/du), folded by the period (and mirror)."""
     period = 2.0 * q if mirrored else q
-    r = u
-    if not 0.0 <= r < period:
-        r = u - math.floor(u / period) * period
+    r = u - math.floor(u / period) * period
     sign = 1.0
     if r > q:  # the mirrored half of the period
         r = period - r
@@ -856,6 +890,15 @@ def _locate(u, q, mirrored):
     j = min(max(int(r), 0), int(q) - 1)
     t = min(max(r - j, 0.0), 1.0)
     return j, t, sign
+
+
+@_jit(inline="always")
+def _cell(u, q, mirrored):
+    """Fine-grid coordinate → (cell j in 0 … q−1, t in [0, 1], dr/du); inside the box needs no folding."""
+    if 0.0 <= u < q:
+        j = int(u)
+        return j, u - j, 1.0
+    return _fold(u, q, mirrored)
 
 
 @_jit(inline="always")
@@ -874,73 +917,93 @@ def _weights(t):
     return w, d
 
 
-@_jit(inline="always")
-def _plane(p, i, nz, wy, dy):
-    """One x plane's 4 × 4 (y, z) nodes summed over y: (Σ wy c, Σ dy c), each 4 values along z.
+_VECTOR4 = ir.VectorType(ir.DoubleType(), 4)
+_CONTRACT = ("contract",)  # fused multiply-adds where the machine has them; nothing else is reordered
 
-    `i` and `nz` are unsigned (see _U1).
+
+@intrinsic
+def _tricubic(typingctx, p, i, plane, row, wx, dx, wy, dy, wz, dz):
+    """(f, ∂f/∂u, ∂f/∂v, ∂f/∂w) of the 4 × 4 × 4 nodes from p[i] (strides plane, row, 1) and per-axis weights.
+
+    Written in LLVM vectors because numba does not run LLVM's SLP vectoriser:
+    each of the 16 rows along z is one 4-wide load, summed over y with wy and
+    dy, then over x with wx and dx (4-wide multiply-adds), and only the last
+    step, over z with wz and dz, is horizontal. Nothing is bounds-checked: the
+    caller's cell must have all 4 × 4 × 4 nodes in the block.
     """
-    j = i + nz
-    k = j + nz
-    m = k + nz
-    c0, c1, c2, c3 = p[i], p[j], p[k], p[m]
-    a0 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
-    b0 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
-    c0, c1, c2, c3 = p[i + _U1], p[j + _U1], p[k + _U1], p[m + _U1]
-    a1 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
-    b1 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
-    c0, c1, c2, c3 = p[i + _U2], p[j + _U2], p[k + _U2], p[m + _U2]
-    a2 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
-    b2 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
-    c0, c1, c2, c3 = p[i + _U3], p[j + _U3], p[k + _U3], p[m + _U3]
-    a3 = wy[0] * c0 + wy[1] * c1 + wy[2] * c2 + wy[3] * c3
-    b3 = dy[0] * c0 + dy[1] * c1 + dy[2] * c2 + dy[3] * c3
-    return (a0, a1, a2, a3), (b0, b1, b2, b3)
+    weights = types.UniTuple(types.float64, 4)
+    sig = types.UniTuple(types.float64, 4)(p, types.intp, types.intp, types.intp, *(weights,) * 6)
 
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        start, plane_stride, row_stride = (
+            context.cast(builder, v, t, types.intp) for v, t in zip(args[1:4], signature.args[1:4], strict=True)
+        )
+        wx_, dx_, wy_, dy_, wz_, dz_ = (cgutils.unpack_tuple(builder, t, 4) for t in args[4:])
+        zero = ir.Constant(ir.IntType(32), 0)
+        undefined = ir.Constant(_VECTOR4, ir.Undefined)
+        broadcast = ir.Constant(ir.VectorType(ir.IntType(32), 4), [0, 0, 0, 0])
 
-@_jit(inline="always")
-def _combine(w, a, b, c, d):
-    """w[0] a + w[1] b + w[2] c + w[3] d for 4-vectors a … d."""
-    return (
-        w[0] * a[0] + w[1] * b[0] + w[2] * c[0] + w[3] * d[0],
-        w[0] * a[1] + w[1] * b[1] + w[2] * c[1] + w[3] * d[1],
-        w[0] * a[2] + w[1] * b[2] + w[2] * c[2] + w[3] * d[2],
-        w[0] * a[3] + w[1] * b[3] + w[2] * c[3] + w[3] * d[3],
-    )
+        def splat(value):
+            return builder.shuffle_vector(builder.insert_element(undefined, value, zero), undefined, broadcast)
 
+        def pairwise(terms):
+            """terms[0] + … + terms[3] summed in pairs: a shorter chain of dependent operations."""
+            first, second = (builder.fadd(terms[k], terms[k + 1], flags=_CONTRACT) for k in (0, 2))
+            return builder.fadd(first, second, flags=_CONTRACT)
 
-@_jit(inline="always")
-def _dot4(w, a):
-    return w[0] * a[0] + w[1] * a[1] + w[2] * a[2] + w[3] * a[3]
+        def weighted_sum(weights, vectors):
+            """Σ weights[k] · vectors[k] for 4-vectors: the weights broadcast."""
+            return pairwise([builder.fmul(splat(w), v, flags=_CONTRACT) for w, v in zip(weights, vectors, strict=True)])
+
+        def row(a, b):
+            offset = builder.add(
+                builder.mul(plane_stride, context.get_constant(types.intp, a)),
+                builder.mul(row_stride, context.get_constant(types.intp, b)),
+            )
+            pointer = cgutils.gep_inbounds(builder, data, builder.add(start, offset))
+            return builder.load(builder.bitcast(pointer, _VECTOR4.as_pointer()), align=8)
+
+        planes = [[row(a, b) for b in range(4)] for a in range(4)]
+        over_y = [weighted_sum(wy_, rows) for rows in planes]  # per x plane: Σ wy c and Σ dy c along z
+        over_dy = [weighted_sum(dy_, rows) for rows in planes]
+        value = weighted_sum(wx_, over_y)  # Σ wx wy c, Σ dx wy c, Σ wx dy c: 4-vectors along z
+        along_x = weighted_sum(dx_, over_y)
+        along_y = weighted_sum(wx_, over_dy)
+
+        def dot(weights, vector):
+            """Σ weights[k] · vector[k]: the one horizontal step."""
+            elements = [builder.extract_element(vector, context.get_constant(types.int32, k)) for k in range(4)]
+            return pairwise([builder.fmul(w, e, flags=_CONTRACT) for w, e in zip(weights, elements, strict=True)])
+
+        out = (dot(wz_, value), dot(wz_, along_x), dot(wz_, along_y), dot(dz_, value))
+        return context.make_tuple(builder, signature.return_type, out)
+
+    return sig, codegen
 
 
 @_jit
 def _spline(p, off, x, y, z):
-    """The tricubic B-spline of the resampled interpolant, with its analytic gradient."""
+    """The tricubic B-spline of the resampled interpolant, with its analytic gradient.
+
+    The grid holds nodes −1 … Q+1 on each axis, so a cell inside the box
+    reads its 4 × 4 × 4 nodes without wrapping; only points outside fold.
+    """
     sx, sy, sz = p[off + _SCALE], p[off + _SCALE + 1], p[off + _SCALE + 2]
     u, v, w = (x - p[off + _LO]) * sx, (y - p[off + _LO + 1]) * sy, (z - p[off + _LO + 2]) * sz
     if not (u - u == 0.0 and v - v == 0.0 and w - w == 0.0):
         return math.nan, math.nan, math.nan, math.nan
     mirrored = p[off + _MIRROR] != 0.0
-    jx, tx, gx = _locate(u, p[off + _AUX], mirrored)
-    jy, ty, gy = _locate(v, p[off + _AUX + 1], mirrored)
-    jz, tz, gz = _locate(w, p[off + _AUX + 2], mirrored)
+    jx, tx, gx = _cell(u, p[off + _AUX], mirrored)
+    jy, ty, gy = _cell(v, p[off + _AUX + 1], mirrored)
+    jz, tz, gz = _cell(w, p[off + _AUX + 2], mirrored)
     ny, nz = int(p[off + _SHAPE + 1]), int(p[off + _SHAPE + 2])
     wx, dx = _weights(tx)
     wy, dy = _weights(ty)
     wz, dz = _weights(tz)
-    plane, stride = np.uint64(ny * nz), np.uint64(nz)
-    i = np.uint64(off + HEADER + (jx * ny + jy) * nz + jz)
-    # four x planes, each summed over y, leaving 4 values along z
-    s0, t0 = _plane(p, i, stride, wy, dy)
-    s1, t1 = _plane(p, i + plane, stride, wy, dy)
-    s2, t2 = _plane(p, i + plane + plane, stride, wy, dy)
-    s3, t3 = _plane(p, i + plane + plane + plane, stride, wy, dy)
-    val = _combine(wx, s0, s1, s2, s3)
-    valx = _combine(dx, s0, s1, s2, s3)
-    valy = _combine(wx, t0, t1, t2, t3)
-    f = _dot4(wz, val)
-    return f, _dot4(wz, valx) * gx * sx, _dot4(wz, valy) * gy * sy, _dot4(dz, val) * gz * sz
+    i = off + HEADER + (jx * ny + jy) * nz + jz
+    f, fx, fy, fz = _tricubic(p, i, ny * nz, nz, wx, dx, wy, dy, wz, dz)
+    return f, fx * (gx * sx), fy * (gy * sy), fz * (gz * sz)
 
 
 @_jit(cache=True)

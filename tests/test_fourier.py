@@ -26,10 +26,14 @@ from fsurf.symbols import X, Y, Z
 
 RNG = np.random.default_rng(7)
 TAU = 2 * np.pi
-# What the spline evaluator achieves against the exact series (4× grid, cubic B-splines):
-SPLINE_SMOOTH = 1e-6  # |f| error / max |f| for a band-limited field (cos x + cos y + cos z on 16³)
-SPLINE_VALUE = 2e-5  # |f| error / max |f| for a sampled distance field (the 32³ octahedron)
-SPLINE_GRADIENT = 5e-3  # |∇f| error / max |∇f| there (largest at the field's creases)
+# What the spline evaluator achieves against the exact series with its default grid
+# (cubic B-splines; 4× finer up to 51 samples an axis, 3× at 64³), about half of each bound:
+# name → (largest f error / max |f|, largest ∇f error / max |∇f|)
+SPLINE_ERRORS = {
+    "cos": (5e-7, 2e-5),  # a band-limited field, cos x + cos y + cos z on 16³ (measured 1.9e-7, 7.6e-6)
+    "oct": (1e-5, 2e-3),  # the 32³ octahedron distance field (4.2e-6, 8.8e-4; ∇f's worst is at the creases)
+    "oct64": (1e-5, 4e-3),  # the 64³ one, on its 3× grid (6.0e-6, 2.3e-3)
+}
 
 
 def grid_points(box, shape, periodic):
@@ -52,11 +56,12 @@ def data(tmp_path_factory):
     p = grid_points(box, (16, 16, 16), True)
     cos = np.cos(p).sum(axis=1).reshape(16, 16, 16)
     fourier.save(folder / "cos.npz", cos, box, True)
-    octahedron, obox = sample("abs(x) + abs(y) + abs(z) - 1", 32, bounds=(-1.5, 1.5))
-    fourier.save(folder / "oct.npz", octahedron, obox, False)
+    for name, n in (("oct", 32), ("oct64", 64)):
+        octahedron, obox = sample("abs(x) + abs(y) + abs(z) - 1", n, bounds=(-1.5, 1.5))
+        fourier.save(folder / f"{name}.npz", octahedron, obox, False)
     np.save(folder / "random.npy", RNG.normal(size=(5, 6, 7)))
     np.save(folder / "odd.npy", RNG.normal(size=(5, 7, 9)))
-    return {name: str(folder / f"{name}.{ext}") for name, ext in [("cos", "npz"), ("oct", "npz"),
+    return {name: str(folder / f"{name}.{ext}") for name, ext in [("cos", "npz"), ("oct", "npz"), ("oct64", "npz"),
             ("random", "npy"), ("odd", "npy")]}  # fmt: skip
 
 
@@ -126,18 +131,50 @@ def test_gradient_is_the_derivative_of_the_series(data):
             assert np.allclose(g[:, axis], numeric, rtol=1e-5, atol=1e-5 * np.abs(g).max()), mode
 
 
-def test_spline_agrees_with_the_direct_sum(data):
-    for name, bound in (("cos", SPLINE_SMOOTH), ("oct", SPLINE_VALUE)):
-        spline = fourier.series(data[name])
-        assert spline.prepared.mode == fourier.SPLINE
-        direct = fourier.series(data[name], eval="direct")
-        lo, hi = spline.box[0]
-        p = RNG.uniform(lo - 0.3 * (hi - lo), hi + 0.3 * (hi - lo), size=(200 if name == "cos" else 60, 3))
-        fs, gs = spline.evaluate(p)
-        fd, gd = direct.evaluate(p)
-        scale = np.abs(np.load(data[name])["data"]).max()
-        assert np.abs(fs - fd).max() < bound * scale, name
-        assert np.abs(gs - gd).max() < SPLINE_GRADIENT * np.abs(gd).max(), name
+@pytest.mark.parametrize("name", SPLINE_ERRORS)
+def test_spline_agrees_with_the_direct_sum(data, name):
+    value_bound, gradient_bound = SPLINE_ERRORS[name]
+    spline = fourier.series(data[name])
+    assert spline.prepared.mode == fourier.SPLINE
+    assert spline.prepared.upsample == (3 if name == "oct64" else 4)
+    direct = fourier.series(data[name], eval="direct")
+    lo, hi = spline.box[0]
+    # inside the box and beyond it, where the grid is folded (periodic) or mirrored
+    p = RNG.uniform(lo - 0.3 * (hi - lo), hi + 0.3 * (hi - lo), size=(200 if name == "cos" else 60, 3))
+    fs, gs = spline.evaluate(p)
+    fd, gd = direct.evaluate(p)
+    scale = np.abs(np.load(data[name])["data"]).max()
+    assert np.abs(fs - fd).max() < value_bound * scale
+    assert np.abs(gs - gd).max() < gradient_bound * np.abs(gd).max()
+
+
+def test_spline_is_continuous_at_the_box_faces_and_folds_outside(data):
+    """On a face the spline is its limit from inside; mirrored or shifted by a period, it is the same spline."""
+    box = ((0.0, 1.0), (-1.0, 2.0), (0.5, 0.75))
+    for periodic in (False, True):
+        term = fourier.series(data["random"], box=box, periodic=periodic, eval="spline", upsample=2)
+        lows, highs = np.array(box).T
+        inside = RNG.uniform(lows, highs, size=(60, 3))
+        faces, near = inside.copy(), inside.copy()
+        for axis in range(3):
+            rows = slice(20 * axis, 20 * axis + 10), slice(20 * axis + 10, 20 * axis + 20)
+            faces[rows[0], axis], near[rows[0], axis] = highs[axis], highs[axis] - 1e-9
+            faces[rows[1], axis], near[rows[1], axis] = lows[axis], lows[axis] + 1e-9
+        f, g = term.evaluate(faces)
+        fn, gn = term.evaluate(near)
+        assert np.isfinite(f).all() and np.isfinite(g).all()
+        assert np.allclose(f, fn, rtol=0, atol=1e-6 * np.abs(fn).max())
+        span = highs - lows
+        if periodic:
+            twin = inside + span * np.array([1, -2, 3])
+            sign = np.ones(3)
+        else:
+            twin = 2 * lows - inside  # the mirror image in the low faces
+            sign = -np.ones(3)
+        ft, gt = term.evaluate(twin)
+        fi, gi = term.evaluate(inside)
+        assert np.allclose(ft, fi, rtol=0, atol=1e-12 * np.abs(fi).max())
+        assert np.allclose(gt, gi * sign, rtol=0, atol=1e-9 * np.abs(gi).max())
 
 
 def test_gradient_bound_holds(data):
