@@ -23,6 +23,7 @@ MODULES = {
     "mesh": "bench.mesh",
     "latency": "bench.latency",
     "scaling": "bench.scaling",
+    "skip": "bench.skipping",
     "stress": "bench.stress",  # not in a default run: `--stress`
 }
 HERE = Path(__file__).resolve().parent

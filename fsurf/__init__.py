@@ -11,6 +11,9 @@ the first render (or loaded from numba's cache).
 __version__ = "0.1.0"
 
 from fsurf.errors import FsurfError  # noqa: E402
-from fsurf.render import Render, render  # noqa: E402  (binds fsurf.render to the function, not the module)
+from fsurf.jitcache import compiled_modules  # noqa: E402
+
+with compiled_modules():  # numba caches the marchers under their sources' hash (see fsurf.jitcache)
+    from fsurf.render import Render, render  # noqa: E402  (binds fsurf.render to the function, not the module)
 
 __all__ = ["FsurfError", "Render", "render", "__version__"]

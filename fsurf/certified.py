@@ -31,15 +31,14 @@ import numpy as np
 from numba import njit, prange, types
 
 from fsurf.interval import down, iadd, imul, up
+from fsurf.jitcache import compile_parallel
 from fsurf.march import CHUNK_RAYS, MarchSettings, _at, _clip, _finite, _refine, _surface_type, box_array
+from fsurf.skip import _interval_type, tile_span
 
-TILE = 8  # the pre-pass bounds blocks of TILE×TILE rays ...
-TILE_CHUNKS = 32  # ... over this many pieces of their range of t
 STACK = 128  # pending segments per ray: one per halving, far more than tol ever needs
 TOUCH = 4.0  # a sample within TOUCH·tol·|∇F·d| of zero (along the ray) touches the surface ...
 TOUCH_SCALE = 1e-6  # ... when its |F| is also this small beside |F| where the ray entered the box
 
-_interval_type = types.FunctionType(types.UniTuple(types.float64, 8)(*([types.float64] * 6), types.float64[::1]))
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
 
 
@@ -167,60 +166,6 @@ def _march_certified(
         flags[i] = certified
 
 
-def _tile_starts(interval, origins, directions, box, params, settings, tile, chunks, starts):
-    """Empty-space skipping: for each tile×tile block of rays, the distance before which the
-    interval kernel proves the whole block's rays meet no surface (inf: the block meets none).
-
-    The block's range of t is cut into `chunks` pieces; the box holding every ray's points
-    over a piece is the box of the rays' end points on it, cut to the scene's box.
-    """
-    h, w = origins.shape[0], origins.shape[1]
-    rows, cols = (h + tile - 1) // tile, (w + tile - 1) // tile
-    max_distance = settings[4]
-    for b in prange(rows * cols):
-        i0, j0 = (b // cols) * tile, (b % cols) * tile
-        i1, j1 = min(h, i0 + tile), min(w, j0 + tile)
-        lo_t, hi_t = math.inf, -math.inf
-        for i in range(i0, i1):
-            for j in range(j0, j1):
-                o, d = origins[i, j], directions[i, j]
-                t0, t1 = _clip(o[0], o[1], o[2], d[0], d[1], d[2], box, max_distance)
-                if t0 <= t1:
-                    lo_t, hi_t = min(lo_t, t0), max(hi_t, t1)
-        start = math.inf
-        if lo_t <= hi_t:
-            step = (hi_t - lo_t) / chunks
-            for k in range(chunks):
-                ta, tb = lo_t + k * step, lo_t + (k + 1) * step if k < chunks - 1 else hi_t
-                lo = np.full(3, math.inf)
-                hi = np.full(3, -math.inf)
-                for i in range(i0, i1):
-                    for j in range(j0, j1):
-                        for c in range(3):
-                            u = origins[i, j, c] + ta * directions[i, j, c]
-                            v = origins[i, j, c] + tb * directions[i, j, c]
-                            lo[c], hi[c] = min(lo[c], u, v), max(hi[c], u, v)
-                if box[6] != 0.0:
-                    for c in range(3):
-                        lo[c], hi[c] = max(lo[c], box[c]), min(hi[c], box[c + 3])
-                r = interval(down(lo[0]), up(hi[0]), down(lo[1]), up(hi[1]), down(lo[2]), up(hi[2]), params)
-                if r[0] <= 0.0 <= r[1]:
-                    start = ta
-                    break
-        for i in range(i0, i1):
-            for j in range(j0, j1):
-                starts[i, j] = start
-
-
-@functools.cache
-def _load_tiles() -> Callable:
-    f8_3d, f8_1d = types.float64[:, :, ::1], types.float64[::1]
-    signature = types.void(
-        _interval_type, f8_3d, f8_3d, f8_1d, f8_1d, f8_1d, types.int64, types.int64, types.float64[:, ::1]
-    )
-    return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(_tile_starts)
-
-
 @functools.cache
 def load() -> Callable:
     """The parallel certified marcher, compiled (or loaded from numba's cache) on first use."""
@@ -239,14 +184,14 @@ def load() -> Callable:
         types.int64[:, ::1],
         types.boolean[::1],
     )
-    return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(_march_certified)
+    return compile_parallel(signature, _march_certified)
 
 
 def march(surface, interval, params, origins, directions, bounds, settings: MarchSettings, progress=None):
     """March every ray with the certified method: (t, ∇F, evaluations, certified).
 
-    `origins` and `directions` are (H, W, 3); a tile pre-pass first moves each
-    ray's start past the space its 8×8 block provably does not touch.
+    `origins` and `directions` are (H, W, 3); the tile pre-pass (fsurf.skip)
+    first moves each ray's start past the space its 8×8 block provably does not touch.
     `evaluations` is (H, W, 2): point and interval evaluations per ray (the
     pre-pass's are shared out over its block); `certified` marks hits whose
     root is proven to be the first.
@@ -254,11 +199,9 @@ def march(surface, interval, params, origins, directions, bounds, settings: Marc
     entry = load()
     shape = origins.shape[:-1]
     box, p, s = box_array(bounds), np.ascontiguousarray(params, dtype=np.float64), settings.array()
-    o3 = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, shape[-1], 3)
-    d3 = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, shape[-1], 3)
-    starts = np.empty(o3.shape[:2])
-    _load_tiles()(interval, o3, d3, box, p, s, TILE, TILE_CHUNKS, starts)
-    o, d = o3.reshape(-1, 3), d3.reshape(-1, 3)
+    starts, _, prepass_evals = tile_span(interval, p, origins, directions, bounds, settings)
+    o = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
+    d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
     starts = starts.reshape(-1)
     n = o.shape[0]
     t, grad = np.empty(n), np.empty((n, 3))
@@ -271,5 +214,5 @@ def march(surface, interval, params, origins, directions, bounds, settings: Marc
         )  # fmt: skip
         if progress is not None:
             progress(end / n)
-    evals[:, 1] += math.ceil(TILE_CHUNKS / (TILE * TILE))  # the pre-pass's share, at most
+    evals[:, 1] += np.ceil(prepass_evals.reshape(-1)).astype(np.int64)  # the pre-pass's share
     return t.reshape(shape), grad.reshape(*shape, 3), evals.reshape(*shape, 2), flags.reshape(shape)

@@ -3,7 +3,10 @@
     fsurf render "EQUATION" -o out.png [--size 512x512] [--bounds -5:5] [--eye 12,9,15]
                  [--look-at 0,0,0] [--up 0,1,0] [--fov 40] [--theta 30 --phi -20 --distance 20]
                  [--method robust|newton|monotone] [--aa N] [--set tol=1e-9] [--stats] [--show-code]
-    fsurf run scene.fsurf [-o out.png] [--stats]
+                 [--tiles 1024 [--workers N] [--scheduler tcp://HOST:PORT]]
+    fsurf run scene.fsurf [-o out.png] [--stats] [--workers N] [--scheduler ADDR]
+    fsurf animate scene.fsurf -o out/frame_%04d.png [--frames N] [--workers N] [--scheduler ADDR]
+                  [--preview out.gif|out.mp4|none] [--sheet sheet.png|none] [--force] [--stats]
     fsurf sample "EXPRESSION" --grid 32 [--bounds -1:1] [--periodic] -o data.npz
     fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
     fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling] [--csv FILE] [--plot FILE.png]
@@ -73,11 +76,26 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="tol, min_step, max_step, ...")
     render.add_argument("--stats", action="store_true", help="print evaluations per ray and timings")
     render.add_argument("--show-code", action="store_true", help="print the generated kernel source")
+    render.add_argument("--tiles", type=int, metavar="N", help="render in N×N-pixel tiles, for images too big to hold")
+    from fsurf.batch import add_dispatch_arguments
+
+    add_dispatch_arguments(render)  # where the tiles run
 
     run = sub.add_parser("run", help="run a .fsurf script (the statements the REPL takes)")
     run.add_argument("script")
     run.add_argument("-o", "--output", help="where to write the final scene when the script has no save")
     run.add_argument("--stats", action="store_true")
+    add_dispatch_arguments(run)  # for its animate statements
+
+    animate = sub.add_parser("animate", help="render a script's animate statement: numbered frames and previews")
+    animate.add_argument("script", help="a .fsurf script with an animate statement")
+    animate.add_argument("-o", "--output", required=True, help="frame files: out/frame_%%04d.png (or {n}; .png, .exr)")
+    animate.add_argument("--frames", type=int, metavar="N", help="the number of frames (overrides the statement's)")
+    add_dispatch_arguments(animate)
+    animate.add_argument("--preview", help="animated preview: .gif, or .mp4 with ffmpeg; none (default: FRAME.gif)")
+    animate.add_argument("--sheet", help="contact sheet, a grid of thumbnails (.png); none (default: FRAME_sheet.png)")
+    animate.add_argument("--force", action="store_true", help="render every frame, even those up to date")
+    animate.add_argument("--stats", action="store_true", help="print evaluations per ray and timings per frame")
 
     sample = sub.add_parser("sample", help="sample an expression on a grid: a data file for fourier(...)")
     sample.add_argument("expression", help='e.g. "abs(x) + abs(y) + abs(z) - 1" (definitions may precede it, with ;)')
@@ -136,14 +154,25 @@ def _print_stats(stats: dict, out=sys.stdout) -> None:
         f"march {stats['march_s']:.3f} s, shade {stats['shade_s']:.3f} s, total {stats['total_s']:.3f} s",
         file=out,
     )
+    if "solver" in stats:
+        fell = stats.get("polynomial_fallback_fraction")
+        print(f"solver: {stats['solver']}" + (f", {100 * fell:.2f}% of rays marched" if fell else ""), file=out)
+    if stats.get("skip_empty"):
+        per_ray = stats.get("interval_evals_per_ray_mean", 0.0)
+        print(f"empty space skipped by interval bounds: {per_ray:.2f} interval evaluations per ray", file=out)
+    if stats.get("aa", 1) > 1 and "supersampled_fraction" in stats:
+        share = 100 * stats["supersampled_fraction"]
+        print(f"supersampled ({stats['aa']}x{stats['aa']}): {share:.1f}% of pixels", file=out)
 
 
 def _render(args) -> int:
-    from fsurf.parse import parse
+    from fsurf.parse import Animate, Env, parse
     from fsurf.render import render_scene, scene_from_text
 
     start = time.perf_counter()
     scene = scene_from_text(args.equation)
+    if any(isinstance(s, Animate) for s in parse(args.equation, Env())[0]):
+        raise FsurfError("fsurf render draws one image: put the animate statement in a script for 'fsurf animate'")
     for option, text in _scene_statements(args):  # after the equation's own statements, so they win
         for statement in parse(text, scene.env, source=option)[0]:
             scene = scene.apply(statement)
@@ -155,10 +184,27 @@ def _render(args) -> int:
             return 0
     if not args.output:
         raise FsurfError("say where to write the image with -o FILE (e.g. -o out.png)")
+    if args.tiles is not None:
+        return _render_tiled(args)
+    if args.workers is not None or args.scheduler is not None:
+        raise FsurfError("--workers and --scheduler spread a render's tiles: add --tiles N (e.g. --tiles 1024)")
     result = render_scene(scene, parse_s=time.perf_counter() - start)
     result.save(args.output)
     if args.stats:
         _print_stats(result.stats)
+    return 0
+
+
+def _render_tiled(args) -> int:
+    """`fsurf render --tiles N`: the equation and its options as one script, rendered tile by tile."""
+    from fsurf import tiles
+    from fsurf.batch import ProgressBar
+
+    text = "\n".join([args.equation, *(statement for _, statement in _scene_statements(args))])
+    dispatch = dict(workers=args.workers, scheduler=args.scheduler, progress=ProgressBar("tiles"))
+    stats = tiles.render_tiled(text, args.output, tile=args.tiles, **dispatch)
+    if args.stats:
+        _print_stats(stats)
     return 0
 
 
@@ -201,10 +247,51 @@ def _run(args) -> int:
         text = path.read_text()
     except OSError as err:
         raise FsurfError(f"cannot read '{path}': {err.strerror}") from None
-    for out, result in run_script(text, source=str(path), default_output=args.output):
+    from fsurf.batch import ProgressBar
+
+    dispatch = dict(workers=args.workers, scheduler=args.scheduler, progress=ProgressBar("frames"))
+    report = dict(on_animation=lambda outcome: print(outcome.summary()))
+    for out, result in run_script(text, source=str(path), default_output=args.output, **dispatch, **report):
         print(f"wrote {out}")
         if args.stats:
             _print_stats(result.stats)
+    return 0
+
+
+def _animate(args) -> int:
+    from pathlib import Path
+
+    from fsurf import animate
+    from fsurf.batch import ProgressBar
+
+    path = Path(args.script)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise FsurfError(f"cannot read '{path}': {err.strerror}") from None
+    plan = animate.make_plan(text, args.output, source=str(path), frames=args.frames)
+
+    def choose(value):  # a path, none, or the default beside the frames
+        return "auto" if value is None else None if value.lower() in ("none", "off") else value
+
+    try:
+        outcome = animate.run(
+            plan,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            force=args.force,
+            preview=choose(args.preview),
+            sheet=choose(args.sheet),
+            progress=ProgressBar("frames"),
+        )
+    except KeyboardInterrupt:
+        print("\ninterrupted: the finished frames are kept; run the same command again to resume", file=sys.stderr)
+        return 130
+    print(outcome.summary())
+    if args.stats and outcome.stats:
+        march = sorted(s["march_s"] for s in outcome.stats)
+        print(f"march time per frame: median {march[len(march) // 2]:.3f} s, max {march[-1]:.3f} s")
+        _print_stats(outcome.stats[-1])
     return 0
 
 
@@ -218,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
             return _render(args)
         if args.command == "run":
             return _run(args)
+        if args.command == "animate":
+            return _animate(args)
         if args.command == "sample":
             return _sample(args)
         if args.command == "bench":

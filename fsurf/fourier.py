@@ -54,6 +54,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from fsurf.errors import FsurfError
+from fsurf.jitcache import compile_parallel
 from fsurf.symbols import COORDINATES
 
 # A changed evaluator must never reuse a kernel compiled against the old one:
@@ -1097,7 +1098,7 @@ def _sample_loop(surface, p, xs, ys, zs, out):
 def _sampler():
     f8 = types.float64[::1]
     signature = types.void(_surface_type, f8, f8, f8, f8, types.float64[:, :, ::1])
-    return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(_sample_loop)
+    return compile_parallel(signature, _sample_loop)
 
 
 def sample(surface, p: np.ndarray, box: Box, shape, periodic: bool) -> np.ndarray:

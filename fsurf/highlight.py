@@ -11,10 +11,20 @@ A highlighter never fails: text the grammar would reject is still coloured.
 
 from __future__ import annotations
 
-from pygments.lexer import RegexLexer, bygroups, words
+from pygments.lexer import RegexLexer, bygroups, include, words
 from pygments.token import Comment, Keyword, Name, Number, Operator, Punctuation, String, Text, Whitespace
 
-from fsurf.parse import BUILTIN_FUNCTIONS, CONSTANTS, FOURIER, KEYWORDS, METHODS, SETTINGS_KEYS
+from fsurf.parse import (
+    ANIMATE_WORDS,
+    BUILTIN_FUNCTIONS,
+    CAMERA_SWEEPS,
+    CONSTANTS,
+    EASES,
+    FOURIER,
+    KEYWORDS,
+    METHODS,
+    SETTINGS_KEYS,
+)
 
 COORDINATES = ("x", "y", "z")
 ORBIT_KEYS = ("theta", "phi", "distance")
@@ -44,6 +54,7 @@ class FsurfLexer(RegexLexer):
                 bygroups(Punctuation, Whitespace, Keyword, Whitespace, Name.Constant),
             ),
             (_START + r"(bounds)([ \t]+)(none)\b", bygroups(Punctuation, Whitespace, Keyword, Whitespace, Keyword)),
+            (_START + r"(animate)\b", bygroups(Punctuation, Whitespace, Keyword), "animate"),
             (words(_SETTING_WORDS, prefix=_START, suffix=r"\b"), bygroups(Punctuation, Whitespace, Keyword)),
             # definitions: the name before ':='
             (_NAME + r"(?=[ \t]*\([^()]*\)[ \t]*:=)", Name.Function),
@@ -59,5 +70,13 @@ class FsurfLexer(RegexLexer):
             (r"[(),:;]", Punctuation),
             (r"\s+", Whitespace),
             (r".", Text),  # anything else: shown as typed, never an error
+        ],
+        # inside an animate statement (to its end): its own words are keywords too
+        "animate": [
+            (r"(?=[;\n])", Punctuation, "#pop"),
+            (words(EASES, prefix=r"(ease)([ \t]+)", suffix=r"\b"), bygroups(Keyword, Whitespace, Keyword)),
+            (words(ANIMATE_WORDS, suffix=r"\b"), Keyword),
+            (words(CAMERA_SWEEPS, suffix=r"\b"), Name.Attribute),
+            include("root"),
         ],
     }

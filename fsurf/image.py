@@ -19,8 +19,9 @@ conventions at that boundary, so no other stage needs to know them:
 every format. Writes are whole or nothing: OpenImageIO encodes into memory
 (libpng would report success on a full disk, libjpeg would exit the process),
 then Python copies the bytes to a hidden file in the target's folder, syncs
-it and renames it onto the target. OpenImageIO is imported inside functions
-so that `import fsurf` stays fast.
+it and renames it onto the target. `row_writer` writes an image too big to
+hold band by band (for tiled renders), equally whole or nothing. OpenImageIO
+is imported inside functions so that `import fsurf` stays fast.
 """
 
 from __future__ import annotations
@@ -140,21 +141,10 @@ def write(path, rgba, *, depth=None, normal=None, position=None, metadata=None) 
     is then left as it was.
     """
     path = os.fspath(path)
-    fmt = _format_of(path)
-    rgba = np.asarray(rgba, dtype=np.float32)
-    if rgba.ndim != 3 or rgba.shape[2] != 4:
-        raise ValueError(f"rgba must be (H, W, 4), not {rgba.shape}")
-    if fmt == "openexr":
-        pixels, channels = _exr_pixels(rgba, depth, normal, position)
-    else:
-        pixels, channels = _display_pixels(rgba, fmt)
-    attrs = dict(metadata or {})
-    if fmt != "openexr":
-        attrs = {k: v if isinstance(v, str) else str(v) for k, v in attrs.items()}
-    folder = os.path.dirname(path) or "."
-    if not os.path.isdir(folder):
-        problem = "is not a folder" if os.path.exists(folder) else "does not exist"
-        raise FsurfError(f"cannot write '{path}': folder '{folder}' {problem}")
+    fmt = format_of(path)
+    pixels, channels = file_pixels(fmt, rgba, depth, normal, position)
+    attrs = _attributes(fmt, metadata)
+    _check_folder(path)
     # OpenImageIO encodes into memory and Python does the disk I/O: libpng
     # ignores a full disk (a truncated file "succeeds") and libjpeg exits the
     # whole process on one, so neither may write to the disk itself.
@@ -166,12 +156,108 @@ def write(path, rgba, *, depth=None, normal=None, position=None, metadata=None) 
         _write_atomic(path, scratch)
 
 
-def _format_of(path: str) -> str:
+def file_pixels(fmt: str, rgba, depth=None, normal=None, position=None) -> tuple[np.ndarray, list[str]]:
+    """A render's arrays as the pixels and channel names a file of format `fmt` stores.
+
+    EXR: float32 linear premultiplied RGBA plus the Z, N.*, P.* given;
+    others: sRGB with straight alpha, quantised (see the module docstring).
+    """
+    rgba = np.asarray(rgba, dtype=np.float32)
+    if rgba.ndim != 3 or rgba.shape[2] != 4:
+        raise ValueError(f"rgba must be (H, W, 4), not {rgba.shape}")
+    if fmt == "openexr":
+        return _exr_pixels(rgba, depth, normal, position)
+    return _display_pixels(rgba, fmt)
+
+
+def _attributes(fmt: str, metadata) -> dict:
+    attrs = dict(metadata or {})
+    if fmt != "openexr":
+        attrs = {k: v if isinstance(v, str) else str(v) for k, v in attrs.items()}
+    return attrs
+
+
+def _check_folder(path: str) -> None:
+    folder = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        problem = "is not a folder" if os.path.exists(folder) else "does not exist"
+        raise FsurfError(f"cannot write '{path}': folder '{folder}' {problem}")
+
+
+@contextlib.contextmanager
+def row_writer(path, width: int, height: int, metadata=None):
+    """Write an image band by band, top to bottom, whole or not at all: for images too big to hold.
+
+    Yields a `RowWriter`; the file appears at `path` only when the block ends
+    without an exception and every row was written, otherwise nothing is
+    left. EXR and TIFF go straight into a hidden file beside `path` (their
+    libraries report a full disk); PNG and JPEG are encoded into memory
+    first and copied, as `write` does.
+    """
+    path = os.fspath(path)
+    fmt = format_of(path)
+    _check_folder(path)
+    encode_first = fmt in ("png", "jpeg")
+    with _scratch_file() if encode_first else atomic_path(path) as name:
+        rows = RowWriter(name, path, fmt, width, height, _attributes(fmt, metadata))
+        try:
+            yield rows
+        finally:
+            closed = rows.close()
+        if not closed:
+            raise FsurfError(f"cannot write '{path}': {rows.error() or 'write failed'}")
+        if rows.next_row != height:
+            raise ValueError(f"only {rows.next_row} of {height} rows of '{path}' were written")
+        if encode_first:
+            _write_atomic(path, name)
+
+
+class RowWriter:
+    """An OpenImageIO output taking `file_pixels` bands in order; it opens at the first band."""
+
+    def __init__(self, name: str, path: str, fmt: str, width: int, height: int, attrs: dict):
+        self.name, self.path, self.fmt = name, path, fmt
+        self.width, self.height, self.attrs = width, height, attrs
+        self.next_row = 0
+        self._out = None
+
+    def write_rows(self, y: int, pixels: np.ndarray, channels: list[str]) -> None:
+        """Rows y, y+1, ... of the image: pixels (rows, width, C) and channel names from `file_pixels`."""
+        if y != self.next_row or pixels.shape[1] != self.width or y + pixels.shape[0] > self.height:
+            raise ValueError(f"rows {y}..{y + pixels.shape[0]} do not continue the image at row {self.next_row}")
+        if self._out is None:
+            self._open(pixels.dtype, channels)
+        if not self._out.write_scanlines(y, y + pixels.shape[0], 0, np.ascontiguousarray(pixels)):
+            raise FsurfError(f"cannot write '{self.path}': {self.error() or 'write failed'}")
+        self.next_row += pixels.shape[0]
+
+    def _open(self, dtype, channels: list[str]) -> None:
+        import OpenImageIO as oiio
+
+        spec = _oiio_spec(self.width, self.height, dtype, self.fmt, channels, self.attrs)
+        out = oiio.ImageOutput.create(self.fmt)
+        if out is None or not out.open(self.name, spec):
+            error = _brief(oiio.geterror() if out is None else out.geterror())
+            raise FsurfError(f"cannot write '{self.path}': {error or 'cannot open for writing'}")
+        self._out = out
+
+    def close(self) -> bool:
+        return self._out.close() if self._out is not None else True
+
+    def error(self) -> str:
+        return _brief(self._out.geterror()) if self._out is not None else ""
+
+
+def format_of(path: str) -> str:
+    """OpenImageIO's format name for a path's extension; FsurfError for one we do not write."""
     ext = os.path.splitext(path)[1]
     if ext.lower() not in _FORMATS:
         what = f"unknown image format '{ext}'" if ext else "no file extension"
         raise FsurfError(f"cannot write '{path}': {what} (use .png, .exr, .tif or .jpg)")
     return _FORMATS[ext.lower()]
+
+
+_format_of = format_of  # the name fsurf.repl imports
 
 
 def _exr_pixels(rgba, depth, normal, position):
@@ -227,18 +313,28 @@ def _scratch_file():
 
 def _write_atomic(path: str, source: str) -> None:
     """Copy `source` to a hidden file beside `path`, sync it, rename it onto `path`."""
+    with atomic_path(path) as tmp, open(tmp, "r+b") as dst, open(source, "rb") as src:
+        shutil.copyfileobj(src, dst, _COPY_CHUNK)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str):
+    """A hidden file name beside `path` to write; synced and renamed onto `path` when the block succeeds.
+
+    If the block raises (KeyboardInterrupt too), the hidden file is removed
+    and `path` stays as it was.
+    """
     folder, base = os.path.split(path)
     ext = os.path.splitext(path)[1]
     tmp = os.path.join(folder, f".{base}.{secrets.token_hex(4)}.tmp{ext}")
     try:
-        dst = open(tmp, "xb")
+        open(tmp, "xb").close()
     except OSError as err:
         raise FsurfError(f"cannot write '{path}': {_describe(err)}") from err
     try:
-        with dst, open(source, "rb") as src:
-            shutil.copyfileobj(src, dst, _COPY_CHUNK)
-            dst.flush()
-            os.fsync(dst.fileno())
+        yield tmp
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException as err:  # KeyboardInterrupt too: never leave tmp behind
         with contextlib.suppress(OSError):
@@ -255,8 +351,27 @@ class _OIIOError(Exception):
 def _oiio_write(name, fmt, pixels, channels, attrs) -> None:
     import OpenImageIO as oiio
 
-    h, w, c = pixels.shape
-    spec = oiio.ImageSpec(w, h, c, _OIIO_TYPES[pixels.dtype.type])
+    h, w, _ = pixels.shape
+    spec = _oiio_spec(w, h, pixels.dtype, fmt, channels, attrs)
+    out = oiio.ImageOutput.create(fmt)
+    if out is None:
+        raise _OIIOError(_brief(oiio.geterror()) or "no OpenImageIO writer")
+    try:
+        if not out.open(name, spec):
+            raise _OIIOError(_brief(out.geterror()) or "cannot open for writing")
+        if not out.write_image(pixels):
+            raise _OIIOError(_brief(out.geterror()) or "write failed")
+    finally:
+        closed = out.close()
+    if not closed:
+        raise _OIIOError(_brief(out.geterror()) or "write failed on close")
+
+
+def _oiio_spec(w: int, h: int, dtype, fmt: str, channels, attrs):
+    """The ImageSpec for our pixels in format `fmt`: channels, colour space, compression, metadata."""
+    import OpenImageIO as oiio
+
+    spec = oiio.ImageSpec(w, h, len(channels), _OIIO_TYPES[np.dtype(dtype).type])
     spec.channelnames = tuple(channels)
     spec.alpha_channel = channels.index("A") if "A" in channels else -1
     spec.z_channel = channels.index("Z") if "Z" in channels else -1
@@ -273,18 +388,7 @@ def _oiio_write(name, fmt, pixels, channels, attrs) -> None:
             spec.attribute("jpeg:subsampling", "4:4:4")  # keep sharp silhouettes
         elif fmt == "tiff":
             spec.attribute("compression", "zip")
-    out = oiio.ImageOutput.create(fmt)
-    if out is None:
-        raise _OIIOError(_brief(oiio.geterror()) or "no OpenImageIO writer")
-    try:
-        if not out.open(name, spec):
-            raise _OIIOError(_brief(out.geterror()) or "cannot open for writing")
-        if not out.write_image(pixels):
-            raise _OIIOError(_brief(out.geterror()) or "write failed")
-    finally:
-        closed = out.close()
-    if not closed:
-        raise _OIIOError(_brief(out.geterror()) or "write failed on close")
+    return spec
 
 
 def _describe(err: OSError) -> str:
@@ -453,9 +557,8 @@ def encode(rgba, ext: str = ".png") -> bytes:
     For the terminal graphics protocols (kitty, iTerm2), which take a PNG.
     `ext` picks the format as `write` does; colour conventions are the same.
     """
-    fmt = _format_of("image" + ext)
-    rgba = np.asarray(rgba, dtype=np.float32)
-    pixels, channels = _display_pixels(rgba, fmt) if fmt != "openexr" else _exr_pixels(rgba, None, None, None)
+    fmt = format_of("image" + ext)
+    pixels, channels = file_pixels(fmt, rgba)
     with _scratch_file() as scratch:
         try:
             _oiio_write(scratch, fmt, pixels, channels, {})

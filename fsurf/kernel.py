@@ -1,8 +1,10 @@
 """sympy F → generated Python source → numba surface kernel f(x, y, z, p) → (F, Fx, Fy, Fz).
 
-sympy differentiates F, `sympy.cse` shares the work between F and its
+F is first rewritten where a cheap, value-preserving form is much shorter
+(`rewritten`: Horner's form of an expanded polynomial, common factors pulled
+out), sympy differentiates it, `sympy.cse` shares the work between F and its
 gradient, and a small printer with one explicit table turns the result into
-readable Python (`--show-code` prints it). The source is written to the cache
+readable Python (`--show-code` prints it, with its operation count). The source is written to the cache
 directory under a name made from its hash and imported from there, so numba's
 own on-disk cache works (numba cannot cache functions made with `exec`): the
 same equation in a new process loads in milliseconds instead of compiling.
@@ -34,11 +36,15 @@ import sympy
 
 from fsurf import fourier
 from fsurf.errors import FsurfError
+from fsurf.jitcache import cache_dir
 from fsurf.symbols import COORDINATES, Cbrt
 
 KERNEL_FORMAT = 1
 SURFACE_SIGNATURE = "UniTuple(float64, 4)(float64, float64, float64, float64[::1])"
 MAX_OPERATIONS = 20_000  # beyond this, differentiation has exploded: refuse clearly
+SIMPLIFY_MAX_OPERATIONS = 150  # larger F are compiled as written: rewriting them costs more time than it saves
+SIMPLIFY_MAX_DEGREE = 8  # polynomials of higher degree are not expanded (their expansion grows too fast)
+SIMPLIFY_GAIN = 0.8  # a rewriting is compiled only when F takes at most this share of its operations as written
 
 _loaded: dict[str, Kernel] = {}
 _lock = threading.RLock()  # load_generated runs inside compile_surface's hold
@@ -71,15 +77,6 @@ class Kernel:
         blocks = [term.block for term in self.fourier]
         offsets = len(scalars) + len(blocks) + np.cumsum([0] + [len(b) for b in blocks[:-1]])
         return np.concatenate([np.array(scalars, dtype=np.float64), offsets.astype(np.float64), *blocks])
-
-
-def cache_dir() -> Path:
-    """Where kernels live: $FSURF_CACHE_DIR, else the user's cache directory."""
-    explicit = os.environ.get("FSURF_CACHE_DIR")
-    if explicit:
-        return Path(explicit).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "fsurf"
 
 
 # --- the printer -------------------------------------------------------------
@@ -263,6 +260,65 @@ def gradient(expr: sympy.Expr) -> list[sympy.Expr]:
     return grad
 
 
+def rewritings(expr: sympy.Expr) -> list[sympy.Expr]:
+    """Shorter ways to write F: the same value wherever F as written is finite, and no finite value elsewhere.
+
+    Only rewritings that are identities wherever F is defined, and define it
+    nowhere new, are tried: pulling common factors out of sums
+    (`factor_terms`) and, for expanded polynomials in x, y, z of low degree,
+    Horner's form (polynomials are defined everywhere). Nothing that
+    cancels a denominator or combines radicals, which would fill holes in F's
+    domain, and nothing for large F, where sympy's time grows quickly.
+    """
+    size = sympy.count_ops(expr)
+    if size > SIMPLIFY_MAX_OPERATIONS:
+        return []
+    candidates = [sympy.factor_terms(expr)]
+    if _is_expanded_polynomial(expr) and _degree_bound(expr) <= SIMPLIFY_MAX_DEGREE:
+        candidates.append(sympy.horner(expr, *COORDINATES))  # a factored F only grows when expanded: left alone
+    return [c for c in dict.fromkeys(candidates) if c != expr and sympy.count_ops(c) < size]
+
+
+def _is_expanded_polynomial(expr) -> bool:
+    """True for a sum of monomials in x, y, z (coefficients may hold parameters): the form Horner's rule shortens."""
+    coordinates = set(COORDINATES)
+    for term in sympy.Add.make_args(expr):
+        for factor in sympy.Mul.make_args(term):
+            base = factor.base if isinstance(factor, sympy.Pow) and factor.exp.is_Integer and factor.exp > 0 else factor
+            if base.free_symbols & coordinates and base not in coordinates:
+                return False
+    return isinstance(expr, sympy.Add)
+
+
+def rewritten(expr: sympy.Expr) -> sympy.Expr:
+    """F as the kernel compiles it: the shortest of `rewritings` when it saves a fifth of F's operations, else F.
+
+    Judged on F alone, so that sympy differentiates and runs cse once, not once
+    per candidate (that would add up to half a second to every new process).
+    """
+    size = sympy.count_ops(expr)
+    best = min(rewritings(expr), key=sympy.count_ops, default=expr)
+    return best if sympy.count_ops(best) <= SIMPLIFY_GAIN * size else expr
+
+
+def _degree_bound(expr) -> int:
+    """An upper bound on the total degree in x, y, z of a polynomial expression, without expanding it."""
+    if expr in COORDINATES:
+        return 1
+    if isinstance(expr, sympy.Add):
+        return max(_degree_bound(a) for a in expr.args)
+    if isinstance(expr, sympy.Mul):
+        return sum(_degree_bound(a) for a in expr.args)
+    if isinstance(expr, sympy.Pow) and expr.exp.is_Integer and expr.exp >= 0:
+        return _degree_bound(expr.base) * int(expr.exp)
+    return 0 if not expr.free_symbols & set(COORDINATES) else SIMPLIFY_MAX_DEGREE + 1
+
+
+def count_operations(temps, results) -> int:
+    """Arithmetic and function operations in code: the cse temporaries and the results."""
+    return int(sum(sympy.count_ops(v) for _, v in temps) + sum(sympy.count_ops(v) for v in results))
+
+
 def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> tuple[str, int]:
     """The kernel's Python source for F = `expr`, and its operation count."""
     source, operations, _ = _generate(expr, parameters, equation)
@@ -286,7 +342,15 @@ def common_parts(expr: sympy.Expr, grad, parameters: tuple[str, ...]):
 
 def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
     """(source, operation count, fourier calls): each distinct fourier term is evaluated once."""
-    calls, temps, (f, fx, fy, fz), names = common_parts(expr, gradient(expr), parameters)
+    compiled = rewritten(expr)
+    grad = gradient(compiled)
+    calls, temps, results, names = common_parts(compiled, grad, parameters)
+    operations = count_operations(temps, results)
+    plain = fourier.extract([compiled, *grad], parameters)[0]  # fourier terms as symbols, as in the code
+    counts = f"{int(sum(sympy.count_ops(v) for v in plain))} without cse"
+    if compiled != expr:
+        counts += f"; F alone {sympy.count_ops(compiled)}, {sympy.count_ops(expr)} as written"
+    f, *grad = results
     printer = Printer(names)
     slots = range(len(parameters), len(parameters) + len(calls))
     evaluations = []
@@ -297,23 +361,23 @@ def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
     for symbol, value in temps:
         body.append(f"    {symbol} = {printer.expr(value)}")
         names[symbol] = str(symbol)
-    returns = [printer.expr(v) for v in (f, fx, fy, fz)]
-    operations = int(sum(sympy.count_ops(v) for _, v in temps) + sum(sympy.count_ops(v) for v in (f, fx, fy, fz)))
+    returns = [printer.expr(v) for v in (f, *grad)]
+    code = "\n".join(evaluations + body + returns) + "".join(HELPERS[name] for name in printer.helpers)
 
     header = [
         "# fsurf surface kernel: generated, do not edit.",
         f"# equation:   {equation or expr}",
         f"# F(x, y, z): {sympy.sstr(expr)}",
+        *([f"# compiled:   {sympy.sstr(compiled)}"] if compiled != expr else []),
         f"# parameters: {', '.join(f'{n} = p[{i}]' for i, n in enumerate(parameters)) or 'none'}",
         *[
             f"# fourier:    {call.names[0]} = {call.spec.text()}, its data at p[int(p[{slot}])]"
             for slot, call in zip(slots, calls, strict=True)
         ],
         *([f"# evaluator:  fsurf.fourier {fourier.SOURCE_HASH}"] if calls else []),
-        f"# operations: {operations}",
+        f"# operations: {operations} (F and gradient, after cse; {counts})",
         f"# kernel format {KERNEL_FORMAT}",
-        "import math",
-        "",
+        *(["import math", ""] if "math." in code else []),
         "from numba import njit",
         *(["", "from fsurf.fourier import fourier_eval"] if calls else []),
         "",
@@ -349,7 +413,7 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     parameters = tuple(parameters)
     source, operations, calls = _generated(expr, parameters, equation)
     terms = tuple(fourier.prepare(call.spec) for call in calls)  # bad data files fail before compiling
-    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+    digest = hashlib.sha256(_code_of(source).encode()).hexdigest()[:20]
     with _lock:
         if digest not in _loaded:
             import numba  # noqa: F401  (imported before the clock starts: it is not compile time)
@@ -387,9 +451,13 @@ def _with_data(kernel: Kernel, expr: sympy.Expr, terms: tuple) -> Kernel:
 
 
 def _write_source(folder: Path, path: Path, source: str) -> None:
-    """Write the source once, atomically, so a concurrent process never reads half a file."""
+    """Write the source once, atomically, so a concurrent process never reads half a file.
+
+    A file already there with the same code is kept as it is, whatever scene
+    its header describes: rewriting it would make numba compile it again.
+    """
     try:
-        if path.exists() and path.read_text() == source:
+        if path.exists() and _code_of(path.read_text()) == _code_of(source):
             return
         folder.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".k_", suffix=".tmp")
@@ -414,6 +482,16 @@ def _import(name: str, path: Path):
 
 _modules: dict[str, object] = {}
 
+# Header lines that describe the scene rather than the code: two equations that
+# compile to the same code (the same data file by another path, other parameter
+# names) share one cache entry. The hashes of the modules a kernel calls stay in.
+_DESCRIPTIVE = ("# equation:", "# F(x, y, z):", "# compiled:", "# parameters:", "# fourier:", "# degree:")
+
+
+def _code_of(source: str) -> str:
+    """The generated source less its descriptive header lines: what names its cache entry."""
+    return "\n".join(line for line in source.splitlines() if not line.startswith(_DESCRIPTIVE))
+
 
 def load_generated(source: str, kind: str):
     """Import generated source through the disk cache: `kind` names the file (k_…, interval_…).
@@ -421,7 +499,7 @@ def load_generated(source: str, kind: str):
     The same source in a new process finds numba's cache beside the file; a
     damaged entry is thrown away and compiled afresh.
     """
-    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+    digest = hashlib.sha256(_code_of(source).encode()).hexdigest()[:20]
     with _lock:
         if digest in _modules:
             return _modules[digest]

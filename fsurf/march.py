@@ -22,7 +22,8 @@ Three marchers, numba-parallel over rays, each ray's loop in compiled code:
 
 Every ray is first clipped to the bounds box (slab test); a ray that misses it
 costs no evaluation, and an eye inside the box starts at 0. Unbounded scenes
-march from 0 to `max_distance`. The kernel is passed as a first-class numba
+march from 0 to `max_distance`. A per-ray [start, end] from the empty-space
+pre-pass (fsurf.skip) narrows the segment further. The kernel is passed as a first-class numba
 function with one fixed signature, so this module is compiled once per
 machine (numba's on-disk cache) and never again for a new equation.
 """
@@ -37,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange, types
 
+from fsurf.jitcache import compile_parallel
 from fsurf.kernel import SURFACE_SIGNATURE
 
 METHODS = ("robust", "newton", "monotone", "certified")  # certified: fsurf.certified
@@ -322,13 +324,14 @@ def _newton(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, tol, max_steps):
     return math.inf, math.nan, math.nan, math.nan, evals
 
 
-def _march_rays(surface, method, origins, directions, box, params, settings, t_out, grad_out, evals_out):
+def _march_rays(surface, method, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out):
     min_step, max_step, tol = settings[0], settings[1], settings[2]
     max_steps, max_distance = int(settings[3]), settings[4]
     for i in prange(origins.shape[0]):
         ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
         dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
         t0, t1 = _clip(ox, oy, oz, dx, dy, dz, box, max_distance)
+        t0, t1 = max(t0, starts[i]), min(t1, ends[i])  # no surface outside [start, end] (fsurf.skip)
         if not t0 <= t1:
             t, gx, gy, gz, evals = math.inf, math.nan, math.nan, math.nan, 0
         elif method == 0:
@@ -353,9 +356,9 @@ def load() -> Callable:
     """The parallel entry point, compiled (or loaded from numba's cache) on first use."""
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
     signature = types.void(
-        _surface_type, types.int64, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1]
+        _surface_type, types.int64, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1]
     )
-    return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(_march_rays)
+    return compile_parallel(signature, _march_rays)
 
 
 assert SURFACE_SIGNATURE.startswith("UniTuple(float64, 4)")  # _surface_type mirrors it
@@ -379,11 +382,14 @@ def march(
     settings: MarchSettings,
     method: str = "robust",
     progress: Callable[[float], None] | None = None,
+    span: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """March every ray: (t, ∇F at the hit, evaluations), t = inf where nothing was hit.
 
     Rays go to the compiled marcher in chunks, so Ctrl-C (KeyboardInterrupt)
     stops a render between chunks and `progress` hears the fraction done.
+    `span` (start, end), shaped like the rays, limits each ray to the part of
+    its segment that may hold a surface (fsurf.skip proves the rest empty).
     """
     entry = load()
     shape = origins.shape[:-1]
@@ -397,9 +403,16 @@ def march(
     p = np.ascontiguousarray(params, dtype=np.float64)
     s = settings.array()
     mid = METHODS.index(method)
+    if span is None:
+        starts, ends = np.full(n, -math.inf), np.full(n, math.inf)
+    else:
+        starts, ends = (np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in span)
     for start in range(0, n, CHUNK_RAYS):
         end = min(n, start + CHUNK_RAYS)
-        entry(surface, mid, o[start:end], d[start:end], box, p, s, t[start:end], grad[start:end], evals[start:end])
+        entry(
+            surface, mid, o[start:end], d[start:end], starts[start:end], ends[start:end], box, p, s,
+            t[start:end], grad[start:end], evals[start:end],
+        )  # fmt: skip
         if progress is not None:
             progress(end / n)
     return t.reshape(shape), grad.reshape(*shape, 3), evals.reshape(shape)

@@ -66,8 +66,15 @@ _CONSTANT_VALUES = {"pi": sympy.pi, "e": sympy.E, "tau": 2 * sympy.pi}
 _COORDINATES = {str(s): s for s in COORDINATES}
 KEYWORDS = (
     "size", "bounds", "eye", "look_at", "lookat", "up", "fov", "orbit",
-    "method", "front", "back", "background", "aa", "set", "save", "none",
+    "method", "front", "back", "background", "aa", "set", "save", "none", "animate",
 )  # fmt: skip
+# animate: the words it takes (keywords only inside it), what it sweeps besides parameters, its eases
+ANIMATE_WORDS = ("from", "to", "ease", "frames", "fps")
+CAMERA_SWEEPS = ("theta", "phi", "distance", "fov")
+EASES = ("in-out", "in", "out")
+DEFAULT_FRAMES = 60
+DEFAULT_FPS = 24.0
+MAX_FRAMES = 100_000
 MARCH_KEYS = ("max_steps", "min_step", "max_step", "tol", "max_distance")
 # work-skipping optimisations, on (1) by default; `set polynomial=0` turns one off (benchmarks compare both)
 SWITCH_KEYS = ("polynomial", "adaptive_aa", "skip_empty")
@@ -98,6 +105,7 @@ _USAGE = {
     "aa": "aa 2",
     "set": "set max_steps=500, tol=1e-9",
     "save": 'save "out.png"',
+    "animate": "animate a from 0 to 1, theta from 0 to 360 ease, frames 120",
 }
 _KEYWORD_TYPES = {k.upper() for k in _USAGE} - {"LOOKAT"}  # the grammar's terminal names
 _MAX_EXPONENT = 400  # decimal exponents beyond this are not worth computing exactly
@@ -184,6 +192,30 @@ class Save:
     column: int
 
 
+@dataclass(frozen=True)
+class Sweep:
+    """One `NAME from START to END [ease ...]` of an animate statement; ease is 'linear', 'in', 'out' or 'in-out'."""
+
+    name: str
+    start: float
+    end: float
+    ease: str
+    line: int
+    column: int
+
+
+@dataclass(frozen=True)
+class Animate:
+    """`animate ...`: sweeps over `frames` frames; `end` is the offset in the text just past the statement."""
+
+    sweeps: tuple[Sweep, ...]
+    frames: int
+    fps: float
+    line: int
+    column: int
+    end: int
+
+
 def parse(text: str, env: Env | None = None, source: str = "<input>"):
     """Parse a script: returns (statements, new Env); raises FsurfError.
 
@@ -251,6 +283,7 @@ _SYNTAX_EXAMPLES = {
         "sin(x, y,", "x =", "a :=", "bounds 1:", "bounds 1:2,", "bounds 1:2, 3:4,", "eye 1,",
         "eye 1, 2,", "orbit theta=", "orbit theta=1,", "orbit theta=1, phi=2,",
         "fourier(a, box=", "fourier(a, box=1:", "fourier(a, box=(", "fourier(a, box=(1:2,",
+        "animate a from", "animate a from 1 to", "animate frames", "animate fps", "animate a from 0 to 1,",
     ],
     "keyword": list(_USAGE),  # a keyword with nothing usable after it
     "fourier_file": ["fourier("],
@@ -598,6 +631,71 @@ class _Builder(Interpreter):
             raise self.fail("save needs a file name", path)
         return Save(text, *_position(tree))
 
+    def animate(self, tree):
+        sweeps: dict[str, Sweep] = {}
+        given: dict[str, float] = {}
+        for item in tree.children[1:]:
+            if item.data != "animate_sweep":
+                word, value = self.visit(item)
+                if word in given:
+                    raise self.fail(f"'{word}' is given twice", item)
+                given[word] = value
+                continue
+            sweep = self.visit(item)
+            if sweep.name in sweeps:
+                raise self.fail(f"'{sweep.name}' is swept twice (one sweep a name)", item)
+            sweeps[sweep.name] = sweep
+        if not sweeps:
+            raise self.fail("animate needs something to sweep, as in: animate a from 0 to 1, frames 60", tree)
+        frames = int(given.get("frames", DEFAULT_FRAMES))
+        fps = given.get("fps", DEFAULT_FPS)
+        return Animate(tuple(sweeps.values()), frames, fps, *_position(tree), tree.meta.end_pos)
+
+    def animate_sweep(self, tree):
+        name, _, start, _, end, *ease = tree.children
+        word = str(name)
+        if word in _COORDINATES:
+            raise self.fail(f"'{word}' is a coordinate of the surface, not a value: animate a parameter instead", name)
+        if word not in self.env.parameters and word not in CAMERA_SWEEPS:
+            what = f"parameters and {', '.join(CAMERA_SWEEPS)}"
+            hint = _did_you_mean(word, [*self.env.parameters, *CAMERA_SWEEPS])
+            if word in self.env.expressions or word in self.env.functions:
+                kind = "a named expression" if word in self.env.expressions else "a function"
+                message = f"'{word}' is {kind}, not a parameter: animate sweeps {what}"
+            elif hint:
+                message = f"unknown name '{word}'{hint}"
+            else:
+                message = f"unknown name '{word}': animate sweeps {what} (define it first: {word} := 0.5)"
+            raise self.fail(message, name)
+        lo, hi = self._constant(start), self._constant(end)
+        if word == "distance" and not (lo > 0 and hi > 0):
+            raise self.fail(f"distance must be greater than 0, got {lo:g} to {hi:g}", tree)
+        if word == "fov" and not (0 < lo < 180 and 0 < hi < 180):
+            raise self.fail(f"fov must be between 0 and 180 degrees, got {lo:g} to {hi:g}", tree)
+        return Sweep(word, lo, hi, self.visit(ease[0]) if ease else "linear", *_position(tree))
+
+    def ease(self, tree):
+        words = tree.children[1:]
+        if not words:
+            return "in-out"
+        kind = "-".join(str(w) for w in words)
+        if kind not in EASES:
+            hint = _did_you_mean(kind, EASES) or f" (choose ease, {', '.join('ease ' + e for e in EASES)})"
+            raise self.fail(f"unknown ease '{kind}'{hint}", words[0])
+        return kind
+
+    def animate_frames(self, tree):
+        value = self._constant(tree.children[1])
+        if not (value.is_integer() and 1 <= value <= MAX_FRAMES):
+            raise self.fail(f"frames must be a whole number from 1 to {MAX_FRAMES}, got {value:g}", tree.children[1])
+        return "frames", int(value)
+
+    def animate_fps(self, tree):
+        value = self._constant(tree.children[1])
+        if not 0 < value <= 100:
+            raise self.fail(f"fps must be greater than 0 and at most 100, got {value:g}", tree.children[1])
+        return "fps", value
+
     # expressions
 
     def number(self, tree):
@@ -803,6 +901,8 @@ class _Builder(Interpreter):
             raise self.fail("this is infinite or undefined (a division by zero?)", at)
 
     def _real(self, expr: sympy.Expr, at) -> float:
+        if expr.is_Rational and abs(expr) < 1e300:  # rounded once, exactly: repr(float) reads back as itself
+            return int(expr.p) / int(expr.q)
         value = expr.evalf()
         if not (value.is_real and value.is_finite):
             raise self.fail(f"this is not a finite real number: {value}", at)

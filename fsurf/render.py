@@ -7,6 +7,7 @@ none of them reaches into a stage's insides.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fsurf import __version__, certified, fourier
+from fsurf import __version__, certified, fourier, polynomial, skip
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
 from fsurf.fourier import resolve_boxes
@@ -24,7 +25,7 @@ from fsurf.march import load as load_marcher
 from fsurf.march import march
 from fsurf.parse import Env, Save, parse
 from fsurf.scene import Scene
-from fsurf.shade import shade, unit_normals
+from fsurf.shade import edge_pixels, hit_normals, shade
 from fsurf.symbols import COORDINATES
 
 _UNSET = object()
@@ -38,11 +39,11 @@ class Render:
     none; position and normal (∇F/|∇F|): NaN where nothing was hit; rgba:
     float32 linear colour with premultiplied alpha, alpha 0 where nothing was
     hit; origins and directions: the rays used; stats: evaluations per ray,
-    timings and what the kernel cache did.
+    timings and what the kernel cache did. `position` is computed when first
+    read: only EXR files and callers use it, and it is (H, W, 3) doubles.
     """
 
     depth: np.ndarray
-    position: np.ndarray
     normal: np.ndarray
     rgba: np.ndarray
     origins: np.ndarray
@@ -54,6 +55,14 @@ class Render:
     @property
     def hit(self) -> np.ndarray:
         return np.isfinite(self.depth)
+
+    @functools.cached_property
+    def position(self) -> np.ndarray:
+        """(H, W, 3) hit points, origin + depth · direction; NaN where nothing was hit."""
+        hit = self.hit
+        position = np.full(self.depth.shape + (3,), np.nan)
+        position[hit] = self.origins[hit] + self.depth[hit][:, None] * self.directions[hit]
+        return position
 
     def metadata(self) -> dict[str, str]:
         s = self.scene
@@ -201,6 +210,11 @@ def render_scene(
         certified.load()
     else:
         load_marcher()  # compiled once per machine, then loaded from numba's cache
+    solver = polynomial.plan(expr, names, equation.text, method=scene.method, enabled=scene.switch("polynomial"))
+    if solver.surface is not None:
+        polynomial.load()  # a polynomial F is solved along each ray, not marched (fsurf.polynomial)
+    fallbacks = []  # the rays the polynomial solver handed to the robust marcher
+    skipper = skip.interval_kernel(scene, expr, names) if scene.method == "robust" and not solver.surface else None
     marcher_s = time.perf_counter() - t_marcher
     compile_s = time.perf_counter() - t0
 
@@ -213,10 +227,10 @@ def render_scene(
     done = 0
     interval_evals, certified_hits = [], []  # the certified marcher's extra figures
 
-    def march_pass(jitter):
+    def march_pass(origins, dirs, weight=1.0):
+        """March a batch of rays: a whole pass, or the supersampled pixels' (`weight`: their share of a pass)."""
         nonlocal done
-        origins, dirs = cameras.rays(scene.camera, w, h, jitter, window)
-        report = None if progress is None else (lambda f: progress((done + f) / total_passes))
+        report = None if progress is None else (lambda f: progress((done + weight * f) / total_passes))
         if interval is not None:
             t, grad, both, proven = certified.march(
                 kernel.surface, interval, params, origins, dirs, scene.bounds, settings, report
@@ -224,47 +238,70 @@ def render_scene(
             evals = both[..., 0]
             interval_evals.append(both[..., 1])
             certified_hits.append(proven[np.isfinite(t)])
+        elif solver.surface is not None:
+            t, grad, evals, fell = polynomial.march(
+                solver.surface, kernel.surface, params, origins, dirs, scene.bounds, settings, report
+            )
+            fallbacks.append(fell)
         else:
-            t, grad, evals = march(kernel.surface, params, origins, dirs, scene.bounds, settings, scene.method, report)
-        done += 1
-        return origins, dirs, t, grad, evals
+            span = None  # empty-space skipping, for the grid of pixel centres (supersampled pixels march whole)
+            if skipper is not None and origins.ndim == 3:
+                span = skip.grid_span(skipper, params, origins, dirs, scene, marched)
+            if span is not None:
+                interval_evals.append(span[2])
+            t, grad, evals = march(
+                kernel.surface, params, origins, dirs, scene.bounds, settings, scene.method, report, span and span[:2]
+            )
+        done += weight
+        return t, grad, evals
 
     t1 = time.perf_counter()
-    origins, dirs, t, grad, evals = march_pass((0.5, 0.5))
-    hit = np.isfinite(t)
-    normal = unit_normals(grad)
-    normal[~hit] = np.nan
-    all_evals = [evals]
-    subsamples = []
-    for jitter in passes:
-        if jitter == (0.5, 0.5):
-            subsamples.append((hit, normal, dirs))
-            continue
-        _, sd, st, sg, se = march_pass(jitter)
-        all_evals.append(se)
-        shit = np.isfinite(st)
-        subsamples.append((shit, unit_normals(sg), sd))
+    adaptive = len(passes) > 1 and scene.switch("adaptive_aa")
+    # adaptive AA chooses pixels by their neighbours' centre samples: a tile marches two pixels past
+    # its edges, so it chooses as the whole image does and its pixels stay the whole image's
+    marched, inner = _grown_window(window, w, h, 2 if adaptive else 0)
+    origins, dirs = cameras.rays(scene.camera, w, h, (0.5, 0.5), marched)
+    t, grad, evals = march_pass(origins, dirs)
+    rays_marched = t.size
     march_s = time.perf_counter() - t1
 
     t2 = time.perf_counter()
     colours = dict(front=scene.front, back=scene.back, background=scene.background)
-    if len(passes) == 1:
-        rgba = shade(hit, normal, dirs, basis, **colours)
-    else:
-        rgba = np.mean([shade(sh, sn, sd, basis, **colours) for sh, sn, sd in subsamples], axis=0, dtype=np.float32)
+    hit = np.isfinite(t)
     depth = np.where(hit, t, np.inf)
-    with np.errstate(invalid="ignore"):
-        position = origins + depth[..., None] * dirs
-    position[~hit] = np.nan
+    normal = hit_normals(hit, grad)
+    selected = edge_pixels(hit, depth, normal, dirs, scene.size())[inner] if adaptive else None
+    origins, dirs, hit, depth, normal, evals = (a[inner] for a in (origins, dirs, hit, depth, normal, evals))
+    rgba = shade(hit, normal, dirs, basis, **colours)
+    per_ray = evals.astype(np.int64)  # evaluations per pixel, over all its samples
+    if len(passes) > 1:
+        # supersample the selected pixels (all of them with adaptive_aa=0): march only their rays,
+        # as one batch per sub-pixel position, and average their colours; the others keep the centre's
+        selected = np.ones(hit.shape, dtype=bool) if selected is None else selected
+        share = float(selected.mean())
+        extra = [jitter for jitter in passes if jitter != (0.5, 0.5)] if selected.any() else []
+        total_passes = 1 + share * len(extra)  # what march_pass reports progress against
+        colour_sum = rgba[selected].astype(np.float64) if centre_is_sample else np.zeros((selected.sum(), 4))
+        for jitter in extra:
+            sub_origins, sub_dirs = _selected_rays(scene.camera, w, h, jitter, window, selected)
+            t3 = time.perf_counter()
+            sub_t, sub_grad, sub_evals = march_pass(sub_origins, sub_dirs, share)
+            march_s += time.perf_counter() - t3
+            t2 += time.perf_counter() - t3
+            sub_hit = np.isfinite(sub_t)
+            colour_sum += shade(sub_hit, hit_normals(sub_hit, sub_grad), sub_dirs, basis, **colours)
+            per_ray[selected] += sub_evals
+            rays_marched += sub_t.size
+        rgba[selected] = colour_sum / len(passes)
     shade_s = time.perf_counter() - t2
 
-    per_ray = np.sum(all_evals, axis=0)
     in_box = evals > 0
     stats = {
         "evals_per_ray_mean": float(per_ray.mean()),
         "evals_per_ray_max": int(per_ray.max()),
         "evals_per_box_ray_mean": float(per_ray[in_box].mean()) if in_box.any() else 0.0,
-        "rays": int(per_ray.size * len(all_evals)),
+        "rays": int(rays_marched),
+        "supersampled_fraction": share if len(passes) > 1 else 0.0,  # pixels given more than their centre ray
         "hit_fraction": float(hit.mean()),
         "parse_s": parse_s,
         "compile_s": compile_s,
@@ -277,11 +314,18 @@ def render_scene(
         "method": scene.method,
         "aa": scene.aa,
     }
+    stats["skip_empty"] = skipper is not None  # empty-space skipping ran (fsurf.skip)
+    stats["solver"] = solver.reason  # "polynomial (degree 4)", or why the scene is marched
+    if fallbacks:
+        fell = sum(int(f.sum()) for f in fallbacks)
+        stats["polynomial_fallback_rays"] = fell  # rays the polynomial could not be trusted on: marched
+        stats["polynomial_fallback_fraction"] = fell / max(1, sum(f.size for f in fallbacks))
+    if interval_evals:
+        stats["interval_evals_per_ray_mean"] = sum(float(e.sum()) for e in interval_evals) / per_ray.size
     if interval is not None:
-        stats["interval_evals_per_ray_mean"] = float(np.sum(interval_evals, axis=0).mean())
         proven = np.concatenate([c.ravel() for c in certified_hits])
         stats["certified_fraction"] = float(proven.mean()) if proven.size else 1.0
-    return Render(depth, position, normal, rgba, origins, dirs, stats, scene, kernel)
+    return Render(depth, normal, rgba, origins, dirs, stats, scene, kernel)
 
 
 MAX_SAMPLES_PER_AXIS = 4096
@@ -320,24 +364,78 @@ def sample(source: str | Scene, grid, *, bounds=_UNSET, periodic: bool = False, 
     return data, scene.bounds
 
 
+def _grown_window(window, width: int, height: int, border: int):
+    """The window grown by `border` pixels (within the image), and the slices that cut the window back out."""
+    if window is None or border == 0:
+        return window, (slice(None), slice(None))
+    x0, y0, x1, y1 = window
+    gx0, gy0 = max(0, x0 - border), max(0, y0 - border)
+    gx1, gy1 = min(width, x1 + border), min(height, y1 + border)
+    return (gx0, gy0, gx1, gy1), (slice(y0 - gy0, y1 - gy0), slice(x0 - gx0, x1 - gx0))
+
+
+def _selected_rays(camera, width: int, height: int, jitter, window, selected: np.ndarray, band: int = 16):
+    """(origins, directions), (N, 3) each: the rays through `jitter` of the `selected` pixels, in row order.
+
+    Rays are made only for the columns that hold selected pixels in each band
+    of rows, not for the whole window: a few edges need a few rays.
+    """
+    x0, y0 = (0, 0) if window is None else window[:2]
+    origins, directions = [np.empty((0, 3))], [np.empty((0, 3))]
+    for top in range(0, selected.shape[0], band):
+        rows = selected[top : top + band]
+        columns = np.flatnonzero(rows.any(axis=0))
+        if columns.size:
+            left, right = int(columns[0]), int(columns[-1]) + 1
+            o, d = cameras.rays(camera, width, height, jitter, (x0 + left, y0 + top, x0 + right, y0 + top + len(rows)))
+            origins.append(o[rows[:, left:right]])
+            directions.append(d[rows[:, left:right]])
+    return np.concatenate(origins), np.concatenate(directions)
+
+
 def _subpixel_offsets(aa: int) -> list[tuple[float, float]]:
     """Stratified positions inside a pixel for aa×aa supersampling."""
     steps = [(k + 0.5) / aa for k in range(aa)]
     return [(a, b) for a in steps for b in steps]
 
 
-def run_script(text: str, source: str = "<script>", default_output=None, on_render=None) -> list:
+def run_script(
+    text: str,
+    source: str = "<script>",
+    default_output=None,
+    on_render=None,
+    *,
+    on_animation=None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress=None,
+) -> list:
     """Run a script's statements in order; each `save` renders the scene so far and writes it.
 
-    With no `save` in the script, the final scene is written to `default_output`.
-    Returns the (path, Render) pairs written.
+    Each `animate` renders its frames of the scene so far (fsurf.animate), to
+    `default_output` when that names numbered files (out/frame_%04d.png),
+    else to SCRIPT_frames/frame_%04d.png; `on_animation(outcome)` hears of
+    each, and `workers`, `scheduler` and `progress(done, total)` go to its
+    dispatch. With no `save` (and no `animate`) in the script, the final
+    scene is written to `default_output`. Returns the (path, Render) pairs written.
     """
+    from fsurf import animate
+
     statements, _ = parse(text, Env(), source=source)
     scene = Scene()
-    written = []
+    written, animated = [], 0
+    frames_to = default_output if default_output and animate.FRAME_NUMBER.search(str(default_output)) else None
     for statement in statements:
-        if isinstance(statement, Save):
+        if isinstance(statement, (Save, animate.Animate)):
             try:
+                if isinstance(statement, animate.Animate):
+                    pattern = frames_to or animate.default_pattern(source)
+                    plan = animate.make_plan(text, pattern, animate=statement, source=source)
+                    outcome = animate.run(plan, workers=workers, scheduler=scheduler, progress=progress)
+                    animated += 1
+                    if on_animation:
+                        on_animation(outcome)
+                    continue
                 result = render_scene(scene)
                 result.save(statement.path)
             except FsurfError as err:
@@ -349,7 +447,7 @@ def run_script(text: str, source: str = "<script>", default_output=None, on_rend
                 on_render(statement.path, result)
         else:
             scene = scene.apply(statement)
-    if not written:
+    if not written and not (animated and (default_output is None or frames_to)):
         if default_output is None:
             raise FsurfError(f'{source} saves nothing: add a line such as save "out.png", or pass -o FILE')
         result = render_scene(scene)

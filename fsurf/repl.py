@@ -40,12 +40,16 @@ from pathlib import Path
 from fsurf import __version__
 from fsurf.errors import FsurfError
 from fsurf.parse import (
+    ANIMATE_WORDS,
     BUILTIN_FUNCTIONS,
+    CAMERA_SWEEPS,
     CONSTANTS,
+    EASES,
     FOURIER,
     KEYWORDS,
     METHODS,
     SETTINGS_KEYS,
+    Animate,
     Definition,
     Env,
     Equation,
@@ -361,6 +365,7 @@ class Session:
         self.env = Env()
         self.scene = Scene()
         self.definitions: dict[str, str] = {}  # name → its statement as typed, for :show
+        self.script: list[str] = []  # every input that took effect, in order: what an animation's frames replay
         self.last = None  # the last full Render
         self.last_s: float | None = None  # wall time of the last render, preview included
         self.last_error: FsurfError | None = None
@@ -408,11 +413,19 @@ class Session:
         scene = dataclasses.replace(self.scene, env=env)
         definitions = dict(self.definitions)
         last, rendered = self.last, None
+        animated = any(isinstance(s, Animate) for s in statements)
         try:
             for statement, typed in zip(statements, _statement_texts(text, statements), strict=True):
                 if isinstance(statement, Definition):
                     definitions.pop(statement.name, None)
                     definitions[statement.name] = typed
+                elif isinstance(statement, Animate):
+                    try:
+                        self._animate(text, statement, source)
+                    except FsurfError as err:
+                        if err.line is None:
+                            err.line, err.column = statement.line, statement.column
+                        raise err.located(text, source) from None
                 elif isinstance(statement, Save):
                     try:
                         last = self._current(scene, last)
@@ -425,7 +438,9 @@ class Session:
                     scene = scene.apply(statement)
             _check_parameters(scene, statements, text, source)
             asked = any(isinstance(s, (Equation, Setting)) for s in statements)
-            if scene.equation is not None and _same_picture(last, scene):
+            if animated:  # the frames are its pictures
+                pass
+            elif scene.equation is not None and _same_picture(last, scene):
                 if asked:  # nothing changed, but the user asked to see it
                     self._redraw(last)
             elif scene.equation is not None:
@@ -438,8 +453,10 @@ class Session:
                     raise
         except KeyboardInterrupt:
             self._commit(env, scene, definitions, self.last)  # keep what was typed; the picture is stale
+            self.script.append(text)
             raise
         self._commit(env, scene, definitions, last)
+        self.script.append(text)
         if rendered is not None:
             self._auto_save(rendered)  # after the commit: a file that cannot be written loses nothing
 
@@ -480,6 +497,28 @@ class Session:
         if show:
             screen.line(self._summary(result, compile_s if kernel.compile_count > compiled else None), "dim")
         return result
+
+    def _animate(self, text: str, statement: Animate, source: str) -> None:
+        """Render an animate statement's frames (in this process), then show the contact sheet."""
+        from fsurf import animate, image
+
+        prefix = "".join(t + "\n" for t in self.script)
+        statement = dataclasses.replace(statement, end=len(prefix) + statement.end)
+        pattern = self.output if self.output and animate.FRAME_NUMBER.search(self.output) else None
+        pattern = pattern or animate.default_pattern(source if source != "<input>" else "<repl>")
+        plan = animate.make_plan(prefix + text, pattern, animate=statement, source=source)
+        bar = self.screen.progress(f"{len(plan.frames)} frames")
+        start = time.perf_counter()
+        outcome = animate.run(
+            plan, workers=1, preview="auto", sheet="auto", progress=bar and (lambda done, total: bar(done / total))
+        )
+        self.screen.end_progress()
+        if self.screen.images != "off":
+            shown = outcome.sheet or plan.frames[-1].path
+            self.screen.show(image.read(shown).pixels[..., :4])
+        for line in outcome.summary().splitlines():
+            self.screen.line(line, "ok")
+        self.screen.line(f"{time.perf_counter() - start:.2f} s", "dim")
 
     def _redraw(self, result) -> None:
         if self.screen.images != "off":
@@ -534,6 +573,7 @@ class Session:
             ("orbit theta=30, phi=-20", "the paper's orbit camera; distance=20"),
             ("method robust   aa 2", "marcher (robust | monotone | newton), supersampling"),
             ('front gold   save "out.png"', "colours: front back background; save renders and writes"),
+            ("animate a from 0 to 1, frames 24", "frames (to -o FILE_%04d.png or animation_frames/); also theta"),
         ):
             p.line(f"  {example:<30} {p.styled(what, 'dim')}")
         p.line("Commands:", "head")
@@ -623,6 +663,7 @@ class Session:
 
     def _reset(self, args: str):
         self._commit(Env(), Scene(), {}, None)
+        self.script = []
         self.last_s = None
         self.screen.line("definitions and settings reset")
 
@@ -777,6 +818,8 @@ def completions(session: Session, text: str, requested: bool = False) -> list[tu
     candidates: list[tuple[str, str]] = []
     if re.fullmatch(r"method\s+", head):
         candidates += [(m, "marcher") for m in METHODS]
+    elif re.match(r"animate\b.*\bease\s+$", head):
+        candidates += [(e, "ease") for e in EASES]
     elif assignments and "=" not in assignments[2].split(",")[-1]:
         keys = SETTINGS_KEYS if assignments[1] == "set" else _ORBIT_KEYS
         candidates += [(k + "=", assignments[1]) for k in keys]
@@ -785,6 +828,9 @@ def completions(session: Session, text: str, requested: bool = False) -> list[tu
     else:
         if not head:
             candidates += [(k, "keyword") for k in KEYWORDS if k not in ("none", "lookat")]
+        if re.match(r"animate\b", head):  # what it sweeps, and its words
+            candidates += [(c, "camera") for c in CAMERA_SWEEPS]
+            candidates += [(w, "animate") for w in ANIMATE_WORDS]
         candidates += [(n, _describe_name(session.env, n)) for n in session.env.names()]
         candidates += [(f, _arity(f)) for f in BUILTIN_FUNCTIONS]
         candidates.append((FOURIER, "sampled data: fourier(file.npy, terms=…, box=…)"))

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from fsurf.camera import Camera, Orbit, Pinhole
 from fsurf.errors import FsurfError
 from fsurf.march import METHODS, MarchSettings
-from fsurf.parse import SWITCH_KEYS, Definition, Env, Equation, Save, Setting
+from fsurf.parse import SWITCH_KEYS, Animate, Definition, Env, Equation, Save, Setting
 from fsurf.shade import BACK, FRONT
 
 Bounds = tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | None
@@ -58,7 +58,7 @@ class Scene:
             if statement.kind == "parameter":
                 return dataclasses.replace(self, env=self.env.with_parameter(statement.name, statement.value))
             return self
-        if isinstance(statement, Save):
+        if isinstance(statement, (Save, Animate)):  # they render the scene; they do not change it
             return self
         raise TypeError(f"not a statement: {statement!r}")
 

@@ -8,6 +8,10 @@ light above and to the left of the camera, with a soft specular highlight.
 Colours are given in sRGB (what people type) and shaded in linear light.
 Pixels with no hit get the background: alpha 0 unless a background colour was
 set, which makes the image opaque.
+
+The colour of a hit depends only on its normal, its side and the ray, so a
+pixel whose neighbours agree on those is uniform: `edge_pixels` finds the
+others, the only pixels adaptive supersampling needs to sample again.
 """
 
 from __future__ import annotations
@@ -22,6 +26,10 @@ KEY_LIGHT = 0.45
 KEY_DIRECTION = (-0.45, 0.75, 0.5)  # camera space: left, up, towards the viewer
 SPECULAR = 0.25
 SHININESS = 48.0
+
+EDGE_NORMAL_ANGLE = 8.0  # degrees between neighbours' normals beyond which a pixel's colour may vary
+EDGE_DEPTH_JUMP = 0.01  # a depth step beyond this share of the scene size (and beyond a steep slope) is an edge
+EDGE_SLOPE = 6.0  # depth step per unit of sideways distance: steeper than a surface at 80° to the view
 
 FRONT = (0.95, 0.70, 0.25)  # sRGB: warm gold
 BACK = (0.30, 0.55, 0.95)  # sRGB: cool blue
@@ -38,6 +46,13 @@ def unit_normals(grad: np.ndarray) -> np.ndarray:
         n = scaled / np.linalg.norm(scaled, axis=-1, keepdims=True)
     n[~np.isfinite(n).all(axis=-1)] = np.nan
     return n
+
+
+def hit_normals(hit: np.ndarray, grad: np.ndarray) -> np.ndarray:
+    """Unit normals where `hit`, NaN elsewhere: the misses' gradients are never looked at."""
+    normal = np.full(grad.shape, np.nan)
+    normal[hit] = unit_normals(grad[hit])
+    return normal
 
 
 def shade(
@@ -77,3 +92,44 @@ def shade(
     rgba[hit, :3] = np.clip(colour, 0, 1)
     rgba[hit, 3] = 1.0
     return rgba
+
+
+def edge_pixels(hit: np.ndarray, depth: np.ndarray, normal: np.ndarray, directions: np.ndarray, size: float):
+    """(H, W) bool: the pixels whose colour may vary inside them, the ones supersampling must refine.
+
+    Two neighbouring pixels differ when one hits and the other does not, when
+    they see different sides, when their normals are more than
+    EDGE_NORMAL_ANGLE apart, or when their depths jump (more than
+    EDGE_DEPTH_JUMP of the scene `size` and more than a surface at 80° to the
+    view would step). Both pixels of every differing pair are marked, and the
+    mark is widened by one pixel, so an edge that passes between two pixel
+    centres, or clips a corner, is caught from both sides.
+    """
+    n = np.nan_to_num(normal)  # a hit with no normal compares as differing from everything
+    facing = np.einsum("...k,...k->...", n, directions) > 0.0
+    marked = np.zeros(hit.shape, dtype=bool)
+    cos_limit = np.cos(np.radians(EDGE_NORMAL_ANGLE))
+    beside, below = (np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1], np.s_[1:])  # each pixel and its neighbour
+    for a, b in (beside, below):
+        ha, hb = hit[a], hit[b]
+        both = ha & hb
+        with np.errstate(invalid="ignore"):
+            step = np.abs(depth[a] - depth[b])
+            sideways = np.where(both, depth[a], 0.0) * np.linalg.norm(directions[a] - directions[b], axis=-1)
+            jump = (step > EDGE_DEPTH_JUMP * size) & (step > EDGE_SLOPE * sideways)
+        bent = np.einsum("...k,...k->...", n[a], n[b]) < cos_limit
+        differ = (ha != hb) | (both & ((facing[a] != facing[b]) | bent | jump))
+        marked[a] |= differ
+        marked[b] |= differ
+    return _dilate(marked)
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """The mask widened by one pixel in all eight directions."""
+    h, w = mask.shape
+    padded = np.pad(mask, 1)
+    out = np.zeros_like(mask)
+    for dy in range(3):
+        for dx in range(3):
+            out |= padded[dy : dy + h, dx : dx + w]
+    return out

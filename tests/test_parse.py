@@ -13,12 +13,14 @@ from hypothesis import strategies as st
 
 from fsurf.errors import FsurfError
 from fsurf.parse import (
+    ANIMATE_WORDS,
     BUILTIN_FUNCTIONS,
     CONSTANTS,
     KEYWORDS,
     MARCH_KEYS,
     METHODS,
     SETTINGS_KEYS,
+    Animate,
     Definition,
     Env,
     Equation,
@@ -554,7 +556,7 @@ def test_keywords_match_the_grammar():
     found = set()
     for word in re.findall(r"^[A-Z_]+\.2: /([a-z_?]+)\\b/", grammar, re.M):
         found |= {word.replace("_?", "_"), word.replace("_?", "")}
-    assert found == set(KEYWORDS)
+    assert found == set(KEYWORDS) | set(ANIMATE_WORDS)  # animate's words are keywords only inside it
 
 
 def test_every_alias_has_one_method():
@@ -747,7 +749,7 @@ _PIECES = [
     "x", "y", "a", "g", "(", ")", ",", "+", "-", "*", "/", "^", "**", "=", ":=", ":", ";", "\n",
     "2", "0.5", "1e3", "e", "pi", "sin", "atan2", "size", "bounds", "eye", "orbit", "theta",
     "method", "front", '"#fc0"', "red", "aa", "set", "tol", "save", "out.png", "none", "# c",
-    "\\\n", "512x512", "$", '"', "1/0", "-1",
+    "\\\n", "512x512", "$", '"', "1/0", "-1", "animate", "from", "to", "ease", "frames", "in-out",
 ]  # fmt: skip
 
 
@@ -771,3 +773,52 @@ def test_switches_take_zero_or_one():
     assert not scene.switch("polynomial") and scene.switch("adaptive_aa") and scene.switch("skip_empty")
     with pytest.raises(FsurfError, match="polynomial is a switch: 1 \\(on\\) or 0 \\(off\\), got 2"):
         parse("set polynomial=2", Env())
+
+
+# ---- animate ------------------------------------------------------------------------
+
+
+def test_animate_statement():
+    statements, _ = parse("a := 1\nanimate a from 0 to 2pi ease in, theta from 0 to 360, frames 12, fps 30")
+    animate = statements[-1]
+    assert isinstance(animate, Animate) and (animate.frames, animate.fps, animate.line) == (12, 30.0, 2)
+    a, theta = animate.sweeps
+    assert (a.name, a.start, a.end, a.ease) == ("a", 0.0, 2 * math.pi, "in")
+    assert (theta.name, theta.end, theta.ease, theta.column) == ("theta", 360.0, "linear", 34)
+    assert parse("animate fov from 40 to 20 ease")[0][0].sweeps[0].ease == "in-out"
+    assert parse("animate phi from 0 to 10")[0][0].frames == 60  # the default
+    # its words are keywords only inside it
+    assert expr("from := 1; to := 2; ease := 3; frames := 4; x + from + to + ease + frames") is not None
+
+
+@pytest.mark.parametrize(
+    "text, message, column",
+    [
+        ("animate b from 0 to 1", "unknown name 'b': animate sweeps parameters and theta, phi, distance, fov"
+         " (define it first: b := 0.5)", 9),
+        ("animate aa from 0 to 1", "unknown name 'aa' — did you mean 'a'?", 9),
+        ("animate thetta from 0 to 1", "unknown name 'thetta' — did you mean 'theta'?", 9),
+        ("animate y from 0 to 1", "'y' is a coordinate of the surface, not a value: animate a parameter instead", 9),
+        ("animate a from 0 to 1, a from 1 to 2", "'a' is swept twice (one sweep a name)", 24),
+        ("animate a from 0 to 1, frames 0", "frames must be a whole number from 1 to 100000, got 0", 31),
+        ("animate a from 0 to 1, frames 1.5", "frames must be a whole number from 1 to 100000, got 1.5", 31),
+        ("animate a from 0 to 1 ease sideways", "unknown ease 'sideways' (choose ease, ease in-out, ease in,"
+         " ease out)", 28),
+        ("animate distance from 10 to 0", "distance must be greater than 0, got 10 to 0", 9),
+        ("animate frames 10", "animate needs something to sweep, as in: animate a from 0 to 1, frames 60", 1),
+        ("animate a from 0 to x", "a setting value cannot use x, y or z", 21),
+        ("animate", "'animate' needs a value, written like: animate a from 0 to 1, theta from 0 to 360 ease,"
+         " frames 120", 8),
+    ],
+)  # fmt: skip
+def test_animate_errors(text, message, column):
+    assert where(text, parse("a := 1")[1]) == (message, 1, column)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(allow_nan=False, allow_infinity=False, width=64))
+def test_numbers_keep_every_bit_of_a_double(value):
+    """What animate appends to a frame's text, repr(float), parses back to the same double."""
+    (definition,), _ = parse(f"a := {value!r}")
+    (orbit,), _ = parse(f"orbit theta={value!r}")
+    assert definition.value == value and orbit.value["theta"] == value

@@ -365,3 +365,44 @@ def test_fsurf_without_arguments(tmp_path):
         child.close(force=True)
     piped = subprocess.run([sys.executable, "-m", "fsurf"], capture_output=True, text=True, stdin=subprocess.DEVNULL)
     assert piped.returncode == 0 and "usage: fsurf" in piped.stdout  # not a terminal: help, as before
+
+
+# ---- animate ------------------------------------------------------------------------
+
+
+def test_animate_renders_frames_shows_the_sheet_and_errors_keep_the_session(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    s, out = session(images="blocks")
+    run(s, SMALL, "r := 2", SPHERE.replace("9", "r^2"))
+    scene, last = s.scene, s.last
+    clear(out)
+    run(s, "animate r from 1 to 3, theta from 0 to 90 ease, frames 3")
+    folder = tmp_path / "animation_frames"
+    assert sorted(os.listdir(folder)) == ["frame.gif", "frame_0000.png", "frame_0001.png", "frame_0002.png"] + [
+        "frame_sheet.png"
+    ]
+    text = out.getvalue()
+    assert "3 of 3 frames rendered to animation_frames/frame_%04d.png" in text and "▀" in text
+    assert "contact sheet: animation_frames/frame_sheet.png" in text
+    assert s.scene == scene and s.last is last  # animating changes nothing
+    run(s, "r := 3", "orbit theta=90")  # what the last frame shows
+    image.write(tmp_path / "single.png", s.last.rgba)
+    assert np.array_equal(image.read(folder / "frame_0002.png").pixels, image.read(tmp_path / "single.png").pixels)
+    # frames follow the session's -o pattern when it numbers files
+    run(s, ":output o/f_{n}.png", "animate r from 1 to 2, frames 2")
+    assert {"f_0.png", "f_1.png"} <= set(os.listdir(tmp_path / "o"))
+    # an error is one message, and the session goes on as it was
+    assert s.execute("animate q from 0 to 1") is True
+    assert s.last_error.message.startswith("unknown name 'q'") and s.scene.env.parameters["r"] == 3
+
+
+def test_animate_completion_and_highlighting():
+    s, _ = session()
+    run(s, "a := 1")
+    offered = [w for w, _, _ in repl.completions(s, "animate a from 0 to 1 ease ", requested=True)]
+    assert offered == ["in-out", "in", "out"]
+    words = [w for w, _, _ in repl.completions(s, "animate a from 0 to 1, th")]
+    assert words == ["theta"]
+    kinds = [(str(t), v) for t, v in FsurfLexer().get_tokens("animate a from 0 to 1 ease out, frames 3") if v.strip()]
+    assert ("Token.Keyword", "animate") in kinds and ("Token.Keyword", "from") in kinds
+    assert ("Token.Keyword", "out") in kinds and ("Token.Keyword", "frames") in kinds

@@ -1,0 +1,67 @@
+"""Where fsurf's caches live, and numba's cache folder for fsurf's compiled modules, named by their sources.
+
+numba checks only the file that defines a cached function against its cache,
+but fsurf's compiled code calls across modules: the certified, polynomial and
+skipping marchers inline march.py's helpers, the inclusion functions call
+fourier.py's evaluator. An update that changes one of those files (a
+`git pull` on an editable install) would leave the others' stale machine
+code in place. So fsurf's compiled modules are cached in a folder named by
+the hash of all their sources together: any change to any of them compiles
+afresh, once, and nothing else is affected (generated kernels carry the
+hashes of what they call in their own source, see kernel.py).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+from pathlib import Path
+
+COMPILED_MODULES = ("kernel", "march", "skip", "certified", "polynomial", "interval", "fourier")
+
+
+def cache_dir() -> Path:
+    """Where kernels live: $FSURF_CACHE_DIR, else the user's cache directory."""
+    explicit = os.environ.get("FSURF_CACHE_DIR")
+    if explicit:
+        return Path(explicit).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "fsurf"
+
+
+def sources_digest() -> str:
+    """One hash of the compiled modules' sources."""
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for name in COMPILED_MODULES:
+        digest.update((here / f"{name}.py").read_bytes())
+    return digest.hexdigest()[:16]
+
+
+@contextlib.contextmanager
+def compiled_modules():
+    """While fsurf's compiled modules are imported, numba caches their functions under their sources' hash.
+
+    The folder is $NUMBA_CACHE_DIR/fsurf-HASH when the user set one, else
+    fsurf's cache folder's numba/HASH. numba's setting is restored after, so
+    other code in the process keeps its own cache.
+    """
+    import numba
+
+    base = os.environ.get("NUMBA_CACHE_DIR")
+    folder = Path(base) / f"fsurf-{sources_digest()}" if base else cache_dir() / "numba" / sources_digest()
+    previous = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(folder)
+    try:
+        yield folder
+    finally:
+        numba.config.CACHE_DIR = previous
+
+
+def compile_parallel(signature, function):
+    """`function` compiled for `signature`, parallel, cached under the compiled sources' hash (see above)."""
+    from numba import njit
+
+    with compiled_modules():
+        return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(function)
