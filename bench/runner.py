@@ -1,6 +1,6 @@
 """command line → the benchmark parts in order, their tables printed, and CSV, plot and RESULTS.md written.
 
-    python -m bench [--quick] [--parts paper,pareto,mesh,latency,scaling] [--csv FILE] [--plot FILE.png]
+    python -m bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip] [--csv FILE] [--plot FILE.png]
                     [--results FILE.md]
 
 A full run of every part writes bench/RESULTS.md and bench/pareto.png unless
@@ -16,7 +16,7 @@ import os
 import time
 from pathlib import Path
 
-PARTS = ("paper", "pareto", "mesh", "latency", "scaling")
+PARTS = ("paper", "pareto", "mesh", "latency", "scaling", "skip")
 MODULES = {
     "paper": "bench.paper_table",
     "pareto": "bench.pareto",
@@ -112,6 +112,7 @@ def write_markdown(results: dict, path: Path, plot: Path | None, quick: bool, se
         "mesh": "## 3. The mesh baseline",
         "latency": "## 4. Latency",
         "scaling": "## 5. Scaling",
+        "skip": "## 6. Skipping work a scene does not need",
         "stress": "## Stress cases",
     }
     for name, tables in results.items():

@@ -89,8 +89,9 @@ def _what(switch: str, stats: dict) -> str:
     if switch == "adaptive_aa":
         share = stats.get("supersampled_fraction")
         return "-" if share is None else f"{share:.1%} of pixels supersampled"
-    skipped = stats.get("skip_empty")
-    return "-" if skipped is None else str(skipped)
+    if not stats.get("skip_empty"):
+        return "not run (small image without fourier(), or not marched)"
+    return f"ran: {stats.get('interval_evals_per_ray_mean', 0.0):.2f} interval evals/ray"
 
 
 def run(quick: bool = False, previous=None, log=print) -> list[Table]:

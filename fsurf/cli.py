@@ -9,7 +9,7 @@
                   [--preview out.gif|out.mp4|none] [--sheet sheet.png|none] [--force] [--stats]
     fsurf sample "EXPRESSION" --grid 32 [--bounds -1:1] [--periodic] -o data.npz
     fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
-    fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling] [--csv FILE] [--plot FILE.png]
+    fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip] [--csv FILE] [--plot FILE.png]
 
 Scene options are read by the language's own grammar (`--eye` becomes the
 statement `eye ...`), so they accept the same constant expressions
