@@ -47,6 +47,7 @@ SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 IN_FLIGHT_PER_WORKER = 2  # tasks queued per worker: enough to keep it busy, few enough to bound memory
 RETRIES = 3  # a task that raises something other than a user error is tried this many more times on Dask
 CONNECT_TIMEOUT_S = 20
+STOP_GRACE_S = 30  # how long stopped workers get to finish their chunk of rays and exit
 
 
 @dataclass(frozen=True)
@@ -77,12 +78,12 @@ class Result:
     stats: dict = field(default_factory=dict)
 
 
-def render_task(task: Task) -> Result:
+def render_task(task: Task, progress: Callable[[float], None] | None = None) -> Result:
     """Parse the task's text from scratch and render it (what every worker runs)."""
     from fsurf.render import render_scene, scene_from_text
 
     scene = scene_from_text(task.text, source=task.source)
-    return _result(render_scene(scene, window=task.window), task.aovs)
+    return _result(render_scene(scene, progress=progress, window=task.window), task.aovs)
 
 
 def _result(r, aovs: bool) -> Result:
@@ -124,17 +125,38 @@ def run(
 # --- local worker processes ------------------------------------------------------
 
 
+STOP_SIGNAL = getattr(signal, "SIGUSR1", None)  # the parent's "stop now" to its workers (POSIX)
+_stop_requested = threading.Event()  # in a worker: the parent asked it to stop
+
+
 def _worker_init() -> None:
     """One marching thread per worker (the workers share the cores), and Ctrl-C left to the parent.
 
     Not through $NUMBA_NUM_THREADS: numba is imported by now (unpickling this
     function imports fsurf), and a changed variable makes its next compile fail.
-    The parent stops the workers itself when Ctrl-C reaches it.
+    The parent stops the workers itself when Ctrl-C reaches it, with
+    STOP_SIGNAL: the handler only notes it, and the render in hand stops at
+    its next chunk of rays (see _render_in_worker), so a worker is never
+    killed half-way through sending a result (half a message in the result
+    pipe would leave the parent's pool waiting for the rest for ever).
     """
     import numba
 
     numba.set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if STOP_SIGNAL is not None:
+        signal.signal(STOP_SIGNAL, lambda signum, frame: _stop_requested.set())
+
+
+def _render_in_worker(task: Task) -> Result:
+    """render_task in a worker process: it gives up between chunks of rays once asked to stop."""
+
+    def check(_fraction):
+        if _stop_requested.is_set():
+            raise KeyboardInterrupt
+
+    check(0.0)
+    return render_task(task, progress=check)
 
 
 def _run_processes(tasks: list[Task], workers: int) -> Iterator[tuple[Task, Result]]:
@@ -150,7 +172,7 @@ def _run_processes(tasks: list[Task], workers: int) -> Iterator[tuple[Task, Resu
                 task = next(pending, None)
                 if task is None:
                     return
-                running[pool.submit(render_task, task)] = task
+                running[pool.submit(_render_in_worker, task)] = task
 
         top_up()
         while running:
@@ -172,30 +194,27 @@ def _run_processes(tasks: list[Task], workers: int) -> Iterator[tuple[Task, Resu
 
 
 def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:
-    """Cancel what has not started and stop the pool's processes now.
+    """Cancel what has not started, ask the workers to stop the renders in hand, and wait for them to exit.
 
-    Python 3.14 has pool.terminate_workers for this; before it, the processes
-    are only in a private attribute (which shutdown clears, so read it first).
+    The workers stop between chunks of rays (a fraction of a second) and then
+    take the pool's shutdown sentinel, so they exit cleanly and the pool's
+    threads end. One that has not exited after STOP_GRACE_S is terminated.
     """
-    if hasattr(pool, "terminate_workers"):
-        pool.terminate_workers()
-        return
-    processes = list((getattr(pool, "_processes", None) or {}).values())
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # shutdown clears it: read it first
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         with contextlib.suppress(Exception):
-            process.terminate()
+            if STOP_SIGNAL is None:
+                process.terminate()
+            else:
+                os.kill(process.pid, STOP_SIGNAL)
+    deadline = time.monotonic() + STOP_GRACE_S
     for process in processes:
         with contextlib.suppress(Exception):
-            process.join(5)
-    # A worker stopped while it wrote a result leaves half a message in the result pipe, and the
-    # pool's manager thread waits for the rest for ever, so the interpreter hangs at exit joining
-    # it. Closing this end of the pipe (the workers', now gone, were the others) ends its wait:
-    # it reads end-of-file, takes the pool for broken and exits.
-    writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
-    if writer is not None:
-        with contextlib.suppress(Exception):
-            writer.close()
+            process.join(max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.terminate()
+                process.join(5)
 
 
 # --- Dask ------------------------------------------------------------------------
