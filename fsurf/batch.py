@@ -47,7 +47,6 @@ SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 IN_FLIGHT_PER_WORKER = 2  # tasks queued per worker: enough to keep it busy, few enough to bound memory
 RETRIES = 3  # a task that raises something other than a user error is tried this many more times on Dask
 CONNECT_TIMEOUT_S = 20
-STOP_GRACE_S = 30  # how long stopped workers get to finish their chunk of rays and exit
 
 
 @dataclass(frozen=True)
@@ -198,23 +197,23 @@ def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:
 
     The workers stop between chunks of rays (a fraction of a second) and then
     take the pool's shutdown sentinel, so they exit cleanly and the pool's
-    threads end. One that has not exited after STOP_GRACE_S is terminated.
+    threads end (the pool itself joins them: joining them here as well races
+    it). A second Ctrl-C while waiting terminates them.
     """
     processes = list((getattr(pool, "_processes", None) or {}).values())  # shutdown clears it: read it first
-    pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         with contextlib.suppress(Exception):
             if STOP_SIGNAL is None:
                 process.terminate()
             else:
                 os.kill(process.pid, STOP_SIGNAL)
-    deadline = time.monotonic() + STOP_GRACE_S
-    for process in processes:
-        with contextlib.suppress(Exception):
-            process.join(max(0.0, deadline - time.monotonic()))
-            if process.is_alive():
+    try:
+        pool.shutdown(wait=True, cancel_futures=True)  # what a worker still takes, it gives up at once
+    except KeyboardInterrupt:
+        for process in processes:
+            with contextlib.suppress(Exception):
                 process.terminate()
-                process.join(5)
+        raise
 
 
 # --- Dask ------------------------------------------------------------------------
