@@ -72,6 +72,7 @@ def test_a_second_process_finds_the_kernel_in_the_cache(tmp_path):
         (("render", EGGCRATE, "--size", "8x8", "-o", "out.bmpx"), "unknown image format"),
         (("render", EGGCRATE), "-o FILE"),
         (("run", "missing.fsurf"), "cannot read"),
+        (("render", "a := 1; x^2 + y^2 + z^2 = a; animate a from 1 to 2", "-o", "out.png"), "fsurf animate"),
         (("render",), "error:"),
     ],
 )
