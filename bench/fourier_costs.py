@@ -86,7 +86,6 @@ _loop_chained = _timing_loop(fourier.fourier_eval, True)
 # layout as fsurf's evaluator.
 
 _jit = functools.partial(njit, nogil=True, error_model="numpy", fastmath={"contract"})
-SIXTH = 1.0 / 6.0
 HEADER = fourier.HEADER
 _LO, _SCALE, _SHAPE, _AUX, _MIRROR = fourier._LO, fourier._SCALE, fourier._SHAPE, fourier._AUX, fourier._MIRROR
 U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
@@ -108,20 +107,7 @@ def _old_locate(u, q, mirrored):
     return j, t, sign
 
 
-@_jit(inline="always")
-def _old_weights(t):
-    """Cubic B-spline weights at t in [0, 1] for nodes j−1 … j+2, and their derivatives."""
-    s = 1.0 - t
-    t2 = t * t
-    t3 = t2 * t
-    w = (
-        s * s * s * SIXTH,
-        (3.0 * t3 - 6.0 * t2 + 4.0) * SIXTH,
-        (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) * SIXTH,
-        t3 * SIXTH,
-    )
-    d = (-0.5 * s * s, 1.5 * t2 - 2.0 * t, -1.5 * t2 + t + 0.5, 0.5 * t2)
-    return w, d
+_old_weights = fourier._weights  # unchanged by the new evaluator
 
 
 @_jit(inline="always")
