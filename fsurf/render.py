@@ -301,6 +301,7 @@ def render_scene(
         "evals_per_ray_max": int(per_ray.max()),
         "evals_per_box_ray_mean": float(per_ray[in_box].mean()) if in_box.any() else 0.0,
         "rays": int(rays_marched),
+        "pixels": int(per_ray.size),
         "supersampled_fraction": share if len(passes) > 1 else 0.0,  # pixels given more than their centre ray
         "hit_fraction": float(hit.mean()),
         "parse_s": parse_s,

@@ -95,19 +95,20 @@ def _assemble(results, rows: image.RowWriter, fmt: str, width: int, tile: int) -
 
 
 def combined_stats(stats: list[dict]) -> dict:
-    """The tiles' stats as one render's: means weighted by rays, march and shade times summed.
+    """The tiles' stats as one render's: per-pixel means weighted by pixels, march and shade times summed.
 
     `total_s` is left for the caller to set to the wall-clock time.
     """
-    rays = np.array([s["rays"] for s in stats], dtype=float)
-    weights = rays / rays.sum()
+    pixels = np.array([s["pixels"] for s in stats], dtype=float)
+    weights = pixels / pixels.sum()
 
     def mean(key):
-        return float(np.dot(weights, [s[key] for s in stats]))
+        return float(np.dot(weights, [s.get(key, 0.0) for s in stats]))
 
     out = dict(stats[0])
     out.update(
-        rays=int(rays.sum()),
+        rays=int(sum(s["rays"] for s in stats)),
+        pixels=int(pixels.sum()),
         hit_fraction=mean("hit_fraction"),
         evals_per_ray_mean=mean("evals_per_ray_mean"),
         evals_per_box_ray_mean=mean("evals_per_box_ray_mean"),
@@ -115,6 +116,9 @@ def combined_stats(stats: list[dict]) -> dict:
         kernel_cached=all(s["kernel_cached"] for s in stats),
         tiles=len(stats),
     )
+    for key in ("supersampled_fraction", "interval_evals_per_ray_mean", "polynomial_fallback_fraction"):
+        if any(key in s for s in stats):
+            out[key] = mean(key)
     for key in ("march_s", "shade_s"):  # work, summed over the tiles (and the workers)
         out[key] = float(sum(s[key] for s in stats))
     for key in ("parse_s", "compile_s", "kernel_compile_s", "marcher_load_s"):  # once per worker

@@ -35,6 +35,16 @@ def test_a_tiled_render_equals_the_untiled_render(tmp_path, aa, ext):
     assert sorted(os.listdir(tmp_path)) == [f"tiled{ext}", f"whole{ext}"]  # no temporary file left
 
 
+def test_tiled_stats_are_the_untiled_render_s(tmp_path):
+    text = f"{SCENE}; aa 2"
+    stats = tiles.render_tiled(text, tmp_path / "tiled.png", tile=32, workers=1)
+    whole = render_scene(scene_from_text(text)).stats
+    assert stats["pixels"] == whole["pixels"] == 70 * 50
+    for key in ("hit_fraction", "supersampled_fraction", "evals_per_ray_mean"):
+        assert stats[key] == pytest.approx(whole[key], rel=1e-12), key
+    assert 0 < stats["supersampled_fraction"] < 1
+
+
 def test_the_windows_cover_the_image_once():
     cover = np.zeros((50, 70), int)
     for x0, y0, x1, y1 in tiles.windows(70, 50, 32):
