@@ -32,7 +32,7 @@ from numba import njit, prange, types
 
 from fsurf.interval import down, iadd, imul, up
 from fsurf.jitcache import compile_parallel
-from fsurf.march import CHUNK_RAYS, MarchSettings, _at, _clip, _finite, _refine, _surface_type, box_array
+from fsurf.march import MarchSettings, _at, _clip, _finite, _refine, _surface_type, box_array, ray_chunks
 from fsurf.skip import _interval_type, tile_span
 
 STACK = 128  # pending segments per ray: one per halving, far more than tol ever needs
@@ -206,13 +206,7 @@ def march(surface, interval, params, origins, directions, bounds, settings: Marc
     n = o.shape[0]
     t, grad = np.empty(n), np.empty((n, 3))
     evals, flags = np.empty((n, 2), dtype=np.int64), np.empty(n, dtype=np.bool_)
-    for start in range(0, n, CHUNK_RAYS):
-        end = min(n, start + CHUNK_RAYS)
-        entry(
-            surface, interval, o[start:end], d[start:end], starts[start:end], box, p, s,
-            t[start:end], grad[start:end], evals[start:end], flags[start:end],
-        )  # fmt: skip
-        if progress is not None:
-            progress(end / n)
+    for c in ray_chunks(n, progress):
+        entry(surface, interval, o[c], d[c], starts[c], box, p, s, t[c], grad[c], evals[c], flags[c])
     evals[:, 1] += np.ceil(prepass_evals.reshape(-1)).astype(np.int64)  # the pre-pass's share
     return t.reshape(shape), grad.reshape(*shape, 3), evals.reshape(*shape, 2), flags.reshape(shape)

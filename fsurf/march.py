@@ -373,6 +373,18 @@ def box_array(bounds) -> np.ndarray:
     return np.array([*lo, *hi, 1.0], dtype=np.float64)
 
 
+def ray_chunks(n: int, progress: Callable[[float], None] | None = None, share: float = 1.0):
+    """Slices of CHUNK_RAYS rays out of n, one compiled call each; `progress` hears share × the fraction done.
+
+    Between calls Python runs, so Ctrl-C (KeyboardInterrupt) stops a render there.
+    """
+    for start in range(0, n, CHUNK_RAYS):
+        end = min(n, start + CHUNK_RAYS)
+        yield slice(start, end)
+        if progress is not None:
+            progress(share * end / n)
+
+
 def march(
     surface,
     params: np.ndarray,
@@ -407,12 +419,6 @@ def march(
         starts, ends = np.full(n, -math.inf), np.full(n, math.inf)
     else:
         starts, ends = (np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in span)
-    for start in range(0, n, CHUNK_RAYS):
-        end = min(n, start + CHUNK_RAYS)
-        entry(
-            surface, mid, o[start:end], d[start:end], starts[start:end], ends[start:end], box, p, s,
-            t[start:end], grad[start:end], evals[start:end],
-        )  # fmt: skip
-        if progress is not None:
-            progress(end / n)
+    for c in ray_chunks(n, progress):
+        entry(surface, mid, o[c], d[c], starts[c], ends[c], box, p, s, t[c], grad[c], evals[c])
     return t.reshape(shape), grad.reshape(*shape, 3), evals.reshape(shape)

@@ -53,7 +53,7 @@ from numba import njit, prange, types
 
 from fsurf import kernel
 from fsurf.jitcache import compile_parallel
-from fsurf.march import CHUNK_RAYS, MarchSettings, _at, _clip, _finite, _surface_type, box_array
+from fsurf.march import MarchSettings, _at, _clip, _finite, _surface_type, box_array, ray_chunks
 from fsurf.march import march as march_rays
 from fsurf.symbols import COORDINATES
 
@@ -544,27 +544,12 @@ def march(
     p = np.ascontiguousarray(params, dtype=np.float64)
     bern = solver.bernstein_matrix()
     s = settings.array()
-    for start in range(0, count, CHUNK_RAYS):
-        end = min(count, start + CHUNK_RAYS)
-        chunk = slice(start, end)
+    rounding = solver.rounding()
+    for c in ray_chunks(count, progress, share=0.95):  # the fallback march takes the rest
         entry(
-            surface,
-            solver.along_ray,
-            solver.degree,
-            bern,
-            solver.rounding(),
-            o[chunk],
-            d[chunk],
-            box,
-            p,
-            s,
-            t[chunk],
-            grad[chunk],
-            evals[chunk],
-            fell[chunk],
-        )
-        if progress is not None:
-            progress(0.95 * end / count)
+            surface, solver.along_ray, solver.degree, bern, rounding, o[c], d[c], box, p, s,
+            t[c], grad[c], evals[c], fell[c],
+        )  # fmt: skip
     if fell.any():
         mt, mg, me = march_rays(surface, p, o[fell], d[fell], bounds, settings, "robust")
         t[fell], grad[fell] = mt, mg

@@ -250,7 +250,15 @@ def render_scene(
             if span is not None:
                 interval_evals.append(span[2])
             t, grad, evals = march(
-                kernel.surface, params, origins, dirs, scene.bounds, settings, scene.method, report, span and span[:2]
+                kernel.surface,
+                params,
+                origins,
+                dirs,
+                scene.bounds,
+                settings,
+                scene.method,
+                report,
+                None if span is None else span[:2],
             )
         done += weight
         return t, grad, evals
