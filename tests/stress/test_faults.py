@@ -13,27 +13,20 @@ def fsurf(*args, env):
     return subprocess.run([sys.executable, "-m", "fsurf", *args], capture_output=True, text=True, env=env, timeout=300)
 
 
-def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path):
+def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path, tmp_path_factory):
     out = tmp_path / "big.png"
+    # every compiled piece this render uses (the 256²-and-up empty-space pre-pass too) is built first,
+    # so the Ctrl-C below lands in the march, not in a one-time compile
+    warm = tmp_path_factory.mktemp("warm") / "warm.png"
+    render = [sys.executable, "-m", "fsurf", "render", "sin(x) sin(y) sin(z) = -0.1", "--set", "adaptive_aa=0"]
+    subprocess.run([*render, "--size", "256x256", "--aa", "3", "-o", str(warm)], check=True, capture_output=True)
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fsurf",
-            "render",
-            "sin(x) sin(y) sin(z) = -0.1",
-            "--size",
-            "2000x2000",
-            "--aa",
-            "3",
-            "-o",
-            str(out),
-        ],
+        [*render, "--size", "2000x2000", "--aa", "3", "-o", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6)  # well into the march (ten passes of 4 million rays take half a minute)
+    time.sleep(6)  # well into the march (ten full passes of 4 million rays take half a minute)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130
