@@ -901,8 +901,11 @@ class _Builder(Interpreter):
             raise self.fail("this is infinite or undefined (a division by zero?)", at)
 
     def _real(self, expr: sympy.Expr, at) -> float:
-        if expr.is_Rational and abs(expr) < 1e300:  # rounded once, exactly: repr(float) reads back as itself
-            return int(expr.p) / int(expr.q)
+        if expr.is_Rational:  # rounded once, exactly (int / int is): repr(float) reads back as itself
+            try:
+                return int(expr.p) / int(expr.q)
+            except OverflowError:
+                raise self.fail("this number is too large for a double (about 1.8e308 at most)", at) from None
         value = expr.evalf()
         if not (value.is_real and value.is_finite):
             raise self.fail(f"this is not a finite real number: {value}", at)
