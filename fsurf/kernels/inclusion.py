@@ -4,7 +4,12 @@ An interval is a pair (lo, hi). Given intervals for its arguments, each
 function here returns an interval that contains every value it takes on
 them. Results are widened outward by one ulp (`numpy.nextafter`), because
 numba cannot switch the FPU's rounding mode, so rounding never makes a bound
-too tight.
+too tight: by more where one ulp is not enough (libm's hyperbolic functions
+and their inverses are off by up to two ulps, an n-th power by repeated
+multiplication by about n, cbrt's pow(u, 1/3) by |ln u|·2e-17), and sin,
+cos and tan place their peaks and poles with a margin of a few ulps of the
+argument. tests/kernels/test_inclusion.py checks every result against the
+exact range (fractions, mpmath) and for tightness.
 
 - A function's domain is respected: sqrt, log, asin, acos, real powers,
   acosh, atanh clip their argument to the domain, and an argument wholly
@@ -33,6 +38,9 @@ from fsurf.fourier.evaluate import fourier_eval
 
 _inline = njit(nogil=True, error_model="numpy", cache=True)  # LLVM inlines them into each kernel
 TAU = 2.0 * math.pi
+# libm's worst error in ulps for sinh, cosh, tanh and their inverses (glibc documents 2; measured up to 1.9);
+# the others used here (sin, cos, tan, asin, acos, atan, atan2, exp, log, pow, sqrt) are within one
+LIBM_ULPS = 2
 # generated kernels inline these functions: a change here must not reuse a stale cached kernel
 SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
 HALF_PI = 0.5 * math.pi
@@ -70,8 +78,13 @@ def _out(lo, hi):
 
 @_inline
 def _out_ulps(lo, hi, k):
-    """(lo, hi) widened by about k ulps each way: for results of k rounded operations."""
-    return (down(lo - abs(lo) * (k * 2.3e-16)), up(hi + abs(hi) * (k * 2.3e-16)))
+    """(lo, hi) widened by at least k ulps and one more each way: for results of k rounded operations.
+    Infinite ends stay as they are (inf − inf would be NaN, "undefined")."""
+    if lo - lo == 0.0:
+        lo = lo - abs(lo) * (k * 2.3e-16)
+    if hi - hi == 0.0:
+        hi = hi + abs(hi) * (k * 2.3e-16)
+    return (down(lo), up(hi))
 
 
 @_inline
@@ -168,8 +181,11 @@ def ipow_real(a, r):
 
 @_inline
 def ipow(a, b):
-    """a**b for an interval exponent: exp(b log a), a > 0."""
-    return iexp(imul(b, ilog(a)))
+    """a**b for an interval exponent: exp(b log a), a ≥ 0 (0**b is 0, 1 or inf as b is positive, 0 or negative)."""
+    if not a[1] >= 0.0:
+        return empty()
+    log_a = ilog(a) if a[1] > 0.0 else (-math.inf, -math.inf)
+    return iexp(imul(b, log_a))
 
 
 @_inline
@@ -181,10 +197,20 @@ def isqrt(a):
 
 
 @_inline
+def _cbrt_slack(u, r):
+    """How far r = |u|**(1/3), the point kernel's cube root, may be from the true one: pow's rounding
+    (an ulp), and the exponent 1/3 rounded to a double (1.9e-17 short), which costs |ln |u|| × 1.9e-17
+    relative (115 ulps at 1e300). The bound holds both r and the true root."""
+    if r == 0.0 or not r - r == 0.0:
+        return 0.0
+    return abs(r) * (2.3e-16 + 2e-17 * abs(math.log(abs(u))))
+
+
+@_inline
 def icbrt(a):
     lo = math.copysign(abs(a[0]) ** (1.0 / 3.0), a[0])
     hi = math.copysign(abs(a[1]) ** (1.0 / 3.0), a[1])
-    return _out(lo, hi)
+    return (down(lo - _cbrt_slack(a[0], lo)), up(hi + _cbrt_slack(a[1], hi)))
 
 
 @_inline
@@ -262,10 +288,25 @@ def ilog(a):
 
 
 @_inline
+def _slack(lo, hi):
+    """How far phase + k·period (TAU or π, each a rounded double, times k, plus the rounding of the sums)
+    may be from the true point near lo and hi: a few ulps of the larger end, never less than at 1."""
+    return 4e-16 * max(abs(lo), abs(hi), 1.0)
+
+
+@_inline
+def _between(lo, hi, phase, period):
+    """True when lo <= phase + k·period <= hi for some whole k, or so nearly that rounding cannot tell
+    (a peak or a pole missed by rounding would make the bound wrong; one counted needlessly only loosens it)."""
+    slack = _slack(lo, hi)
+    k = math.ceil((lo - slack - phase) / period)
+    return phase + k * period <= hi + slack
+
+
+@_inline
 def _peak_between(lo, hi, phase):
-    """True when lo <= phase + 2πk <= hi for some whole k."""
-    k = math.ceil((lo - phase) / TAU)
-    return phase + k * TAU <= hi
+    """True when lo <= phase + 2πk <= hi for some whole k (or too nearly to tell)."""
+    return _between(lo, hi, phase, TAU)
 
 
 @_inline
@@ -298,8 +339,7 @@ def icos(a):
 def itan(a):
     if not (a[1] - a[0] < math.pi):
         return whole()
-    k = math.ceil((a[0] - HALF_PI) / math.pi)
-    if HALF_PI + k * math.pi <= a[1]:
+    if _between(a[0], a[1], HALF_PI, math.pi):
         return whole()  # a pole inside
     return _out(math.tan(a[0]), math.tan(a[1]))
 
@@ -332,7 +372,7 @@ def iatan(a):
 def iatan2(y, x):
     """atan2 over a box: its full range where the box meets the origin or the branch cut."""
     if y[0] <= 0.0 <= y[1] and x[0] <= 0.0:
-        return (-math.pi, math.pi)
+        return (down(-math.pi), up(math.pi))  # math.pi is π rounded down
     c1, c2 = math.atan2(y[0], x[0]), math.atan2(y[0], x[1])
     c3, c4 = math.atan2(y[1], x[0]), math.atan2(y[1], x[1])
     return _out(min(c1, c2, c3, c4), max(c1, c2, c3, c4))
@@ -340,33 +380,34 @@ def iatan2(y, x):
 
 @_inline
 def isinh(a):
-    return _out(math.sinh(a[0]), math.sinh(a[1]))
+    return _out_ulps(math.sinh(a[0]), math.sinh(a[1]), LIBM_ULPS)
 
 
 @_inline
 def icosh(a):
-    c0, c1 = math.cosh(a[0]), math.cosh(a[1])
-    lo = 1.0 if a[0] <= 0.0 <= a[1] else down(min(c0, c1))
-    return (lo, up(max(c0, c1)))
+    lo, hi = _out_ulps(min(math.cosh(a[0]), math.cosh(a[1])), max(math.cosh(a[0]), math.cosh(a[1])), LIBM_ULPS)
+    return (1.0 if a[0] <= 0.0 <= a[1] else max(1.0, lo), hi)
 
 
 @_inline
 def itanh(a):
     if a[0] != a[0]:
         return empty()
-    return (max(-1.0, down(math.tanh(a[0]))), min(1.0, up(math.tanh(a[1]))))
+    lo, hi = _out_ulps(math.tanh(a[0]), math.tanh(a[1]), LIBM_ULPS)
+    return (max(-1.0, lo), min(1.0, hi))
 
 
 @_inline
 def iasinh(a):
-    return _out(math.asinh(a[0]), math.asinh(a[1]))
+    return _out_ulps(math.asinh(a[0]), math.asinh(a[1]), LIBM_ULPS)
 
 
 @_inline
 def iacosh(a):
     if not a[1] >= 1.0:
         return empty()
-    return _out(math.acosh(max(a[0], 1.0)), math.acosh(a[1]))
+    lo, hi = _out_ulps(math.acosh(max(a[0], 1.0)), math.acosh(a[1]), LIBM_ULPS)
+    return (max(0.0, lo), hi)
 
 
 @_inline
@@ -375,7 +416,7 @@ def iatanh(a):
         return empty()
     lo = -math.inf if a[0] <= -1.0 else math.atanh(a[0])
     hi = math.inf if a[1] >= 1.0 else math.atanh(a[1])
-    return _out(lo, hi)
+    return _out_ulps(lo, hi, LIBM_ULPS)
 
 
 @_inline
