@@ -167,7 +167,7 @@ def render_scene(
     centre_is_sample = (0.5, 0.5) in passes
     total_passes = len(passes) + (0 if centre_is_sample else 1)
     done = 0
-    interval_evals, certified_hits, fallbacks = [], [], []  # what some marchers report beside their hits
+    interval_evals, certified_hits, fallbacks, exhausted = [], [], [], []  # what some marchers report beside hits
 
     def march_pass(origins, dirs, weight=1.0, window=None):
         """March a batch of rays: a whole pass, or the supersampled pixels' (`weight`: their share of a pass)."""
@@ -180,6 +180,8 @@ def render_scene(
             certified_hits.append(hits.certified[np.isfinite(hits.t)])
         if hits.fell_back is not None:
             fallbacks.append(hits.fell_back)
+        if hits.exhausted is not None:
+            exhausted.append(hits.exhausted)
         done += weight
         return hits.t, hits.grad, hits.evals
 
@@ -249,6 +251,8 @@ def render_scene(
         fell = sum(int(f.sum()) for f in fallbacks)
         stats["polynomial_fallback_rays"] = fell  # rays the polynomial could not be trusted on: marched
         stats["polynomial_fallback_fraction"] = fell / max(1, sum(f.size for f in fallbacks))
+    if exhausted:  # rays whose max_steps ran out before their segment's end: misses not proven
+        stats["exhausted_fraction"] = sum(int(e.sum()) for e in exhausted) / max(1, sum(e.size for e in exhausted))
     if interval_evals:
         stats["interval_evals_per_ray_mean"] = sum(float(e.sum()) for e in interval_evals) / per_ray.size
     if marcher.interval is not None:

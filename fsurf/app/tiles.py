@@ -116,7 +116,12 @@ def combined_stats(stats: list[dict]) -> dict:
         kernel_cached=all(s["kernel_cached"] for s in stats),
         tiles=len(stats),
     )
-    for key in ("supersampled_fraction", "interval_evals_per_ray_mean", "polynomial_fallback_fraction"):
+    for key in (
+        "supersampled_fraction",
+        "interval_evals_per_ray_mean",
+        "polynomial_fallback_fraction",
+        "exhausted_fraction",
+    ):
         if any(key in s for s in stats):
             out[key] = mean(key)
     for key in ("march_s", "shade_s"):  # work, summed over the tiles (and the workers)

@@ -49,7 +49,8 @@ class Hits:
     ∇F there (…, 3), NaN for none; `evals`: point evaluations. The certified
     marcher adds `interval_evals` (shared pre-pass work divided over its rays)
     and `certified` (hits proven first); the polynomial solver adds
-    `fell_back` (rays it left to the marcher).
+    `fell_back` (rays it left to the marcher); the robust, monotone and newton
+    marchers add `exhausted` (misses whose max_steps ran out first: not proven).
     """
 
     t: np.ndarray
@@ -58,6 +59,7 @@ class Hits:
     interval_evals: np.ndarray | None = None
     certified: np.ndarray | None = None
     fell_back: np.ndarray | None = None
+    exhausted: np.ndarray | None = None
 
 
 class RayBatch:

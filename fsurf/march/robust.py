@@ -46,6 +46,7 @@ OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it
 EDGE_ITERS = 64  # bisection iterations to find where F stops being defined
 DIP_ITERS = 40  # bisection iterations to find a local minimum of |F| between samples
 TOUCH = 4.0  # a dip bottom within 4× what a double root leaves at the bracket's width touches
+RAN_OUT = math.nan  # a ray's t when max_steps ran out before its segment's end: a miss, flagged `exhausted`
 
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
 
@@ -184,7 +185,7 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
                     continue
         fp, gp = f, g
         t, f, gx, gy, gz, g, ok = tn, fn, nx, ny, nz, gn, okn
-    return math.inf, math.nan, math.nan, math.nan, evals
+    return (RAN_OUT if t < t1 else math.inf), math.nan, math.nan, math.nan, evals
 
 
 @_jit
@@ -204,7 +205,7 @@ def _monotone(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, ma
         evals += 1
         if finite(f) and (f > 0.0) != positive:
             return t, gx, gy, gz, evals
-    return math.inf, math.nan, math.nan, math.nan, evals
+    return (RAN_OUT if t <= t1 else math.inf), math.nan, math.nan, math.nan, evals
 
 
 @_jit
@@ -215,20 +216,22 @@ def _newton(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, tol, max_steps):
         f, gx, gy, gz, g = at(surface, ox, oy, oz, dx, dy, dz, t, p)
         evals += 1
         if not finite(f):
-            break
+            return math.inf, math.nan, math.nan, math.nan, evals
         step = f / g if g != 0.0 else math.inf
         if abs(step) < tol:
             t -= step
             if t0 <= t <= t1:
                 return t, gx, gy, gz, evals
-            break
+            return math.inf, math.nan, math.nan, math.nan, evals
         if abs(step) > 1.0:  # the paper's clamp: f * sign(f') / e^|f'|
             step = f * (1.0 if g > 0.0 else (-1.0 if g < 0.0 else 0.0)) / math.exp(abs(g))
         t -= step
-    return math.inf, math.nan, math.nan, math.nan, evals
+    return RAN_OUT, math.nan, math.nan, math.nan, evals
 
 
-def _march_rays(surface, method, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out):
+def _march_rays(
+    surface, method, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out, exhausted
+):
     min_step, max_step, tol = settings[0], settings[1], settings[2]
     max_steps, max_distance = int(settings[3]), settings[4]
     for i in prange(origins.shape[0]):
@@ -248,7 +251,8 @@ def _march_rays(surface, method, origins, directions, starts, ends, box, params,
             t, gx, gy, gz, evals = _monotone(
                 surface, ox, oy, oz, dx, dy, dz, params, t0, t1, min_step, max_step, max_steps
             )
-        t_out[i] = t
+        exhausted[i] = t != t  # RAN_OUT: no hit, and max_steps ran out before the segment's end
+        t_out[i] = math.inf if t != t else t
         grad_out[i, 0] = gx
         grad_out[i, 1] = gy
         grad_out[i, 2] = gz
@@ -260,8 +264,9 @@ def load() -> Callable:
     """The parallel entry point, compiled (or loaded from numba's cache) on first use."""
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
     signature = types.void(
-        surface_type, types.int64, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1]
-    )
+        surface_type, types.int64, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1],
+        types.boolean[::1],
+    )  # fmt: skip
     return compile_parallel(signature, _march_rays)
 
 
@@ -278,6 +283,9 @@ def march(
 ) -> Hits:
     """March every ray with `method` (robust, newton or monotone); t = inf where nothing was hit.
 
+    `exhausted` marks the misses that are not proven: rays whose `max_steps` ran out
+    before the end of their segment (for newton, before it converged).
+
     Rays go to the compiled marcher in chunks, so Ctrl-C (KeyboardInterrupt)
     stops a render between chunks and `progress` hears the fraction done.
     `span` (start, end), shaped like the rays, limits each ray to the part of
@@ -289,6 +297,7 @@ def march(
     rays = RayBatch(origins, directions)
     n = rays.n
     t, grad, evals = rays.empty(), rays.empty(3), rays.empty(dtype=np.int64)
+    exhausted = rays.empty(dtype=np.bool_)
     box = box_array(bounds)
     p = np.ascontiguousarray(params, dtype=np.float64)
     s = settings.array()
@@ -298,5 +307,7 @@ def march(
         starts, ends = (np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in span)
     o, d = rays.origins, rays.directions
     for c in rays.chunks(progress):
-        entry(surface, MARCHERS[method], o[c], d[c], starts[c], ends[c], box, p, s, t[c], grad[c], evals[c])
-    return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals))
+        entry(
+            surface, MARCHERS[method], o[c], d[c], starts[c], ends[c], box, p, s, t[c], grad[c], evals[c], exhausted[c]
+        )
+    return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals), exhausted=rays.shaped(exhausted))

@@ -319,10 +319,13 @@ def march(
             surface, solver.along_ray, solver.degree, bern, rounding, o[c], d[c], box, p, s,
             t[c], grad[c], evals[c], fell[c],
         )  # fmt: skip
+    exhausted = np.zeros(rays.n, dtype=np.bool_)  # a solved ray is a proven answer
     if fell.any():
         marched = robust.march(surface, p, o[fell], d[fell], bounds, settings, "robust")
         t[fell], grad[fell] = marched.t, marched.grad
         evals[fell] += marched.evals
+        exhausted[fell] = marched.exhausted
     if progress is not None:
         progress(1.0)
-    return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals), fell_back=rays.shaped(fell))
+    shaped = rays.shaped
+    return Hits(shaped(t), shaped(grad), shaped(evals), fell_back=shaped(fell), exhausted=shaped(exhausted))
