@@ -188,17 +188,24 @@ def load() -> Callable:
     return compile_parallel(signature, _march_certified)
 
 
-def march(surface, interval, params, origins, directions, bounds, settings: MarchSettings, progress=None) -> Hits:
+def march(
+    surface, interval, params, origins, directions, bounds, settings: MarchSettings, progress=None, span=None
+) -> Hits:
     """March every ray with the certified method; `certified` marks hits whose root is proven the first.
 
     `origins` and `directions` are (H, W, 3); the tile pre-pass
     (fsurf.march.skip) first moves each ray's start past the space its 8×8
-    block provably does not touch. `interval_evals` counts the pre-pass's
+    block provably does not touch. `span` (start, end, interval evals), shaped
+    like the rays, is that pre-pass's answer when the caller has it (for a
+    window, from the whole image's blocks: fsurf.march.skip.grid_span), else
+    the rays are blocked as they come. `interval_evals` counts the pre-pass's
     share of its block's work too.
     """
     entry = load()
     box, p, s = box_array(bounds), np.ascontiguousarray(params, dtype=np.float64), settings.array()
-    starts, _, prepass_evals = tile_span(interval, p, origins, directions, bounds, settings)
+    if span is None:
+        span = tile_span(interval, p, origins, directions, bounds, settings)
+    starts, _, prepass_evals = span
     rays = RayBatch(origins, directions)
     starts = starts.reshape(-1)
     t, grad = rays.empty(), rays.empty(3)

@@ -45,8 +45,15 @@ class Marcher:
         scene = self.scene
         bounds, settings = scene.bounds, scene.march_settings()
         if self.interval is not None:
+            # the tile pre-pass over the whole image's blocks, so a window's pixels are the whole image's;
+            # supersampled rays (N, 3) come in an order that depends on the window: they march whole
+            if origins.ndim == 3:
+                span = skip.grid_span(self.interval, self.params, origins, directions, scene, window)
+            else:
+                n = origins.shape[0]
+                span = (np.full(n, -np.inf), np.full(n, np.inf), np.zeros(n))
             return certified.march(
-                self.surface, self.interval, self.params, origins, directions, bounds, settings, progress
+                self.surface, self.interval, self.params, origins, directions, bounds, settings, progress, span
             )
         if self.polynomial is not None:
             return roots.march(
