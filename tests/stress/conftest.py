@@ -12,11 +12,3 @@ def distance_to_surface(r) -> np.ndarray:
         f, fx, fy, fz = r.kernel.surface(x, y, z, p)
         out[i] = abs(f) / max(np.sqrt(fx * fx + fy * fy + fz * fz), 1e-300)
     return out
-
-
-def isolated(mask: np.ndarray) -> int:
-    """Pixels whose hit/miss differs from all four neighbours: speckle."""
-    m = mask.astype(int)
-    core = m[1:-1, 1:-1]
-    neighbours = m[:-2, 1:-1] + m[2:, 1:-1] + m[1:-1, :-2] + m[1:-1, 2:]
-    return int(((core == 1) & (neighbours == 0)).sum() + ((core == 0) & (neighbours == 4)).sum())
