@@ -11,7 +11,10 @@ Three marchers, numba-parallel over rays, each ray's loop in compiled code:
   surface goes back for it. NaN/inf samples (sqrt of a negative, log 0) never
   end a ray: it passes through them and finds the edges of the defined region
   by bisection. A sign change whose refined |F| grew instead of shrinking is a
-  pole (1/x), not a root, and is passed over.
+  pole (1/x), not a root, and is passed over. Two samples that both head
+  towards zero, the second further from it, have a bump or a pole between
+  them (a root may hide beside either): that stretch is marched again in
+  steps an eighth as long.
 - `monotone`: the paper's §3, faithful: the same forward steps, a hit wherever
   the sign differs from the sign where the march began, no refinement. Its
   artefacts (Fig. 2) are the point of keeping it.
@@ -165,6 +168,14 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
                     crossed = True
                 elif kind == _DIP_TOUCHES:
                     return tm, mx, my, mz, evals
+            # -- heading towards zero at both samples, yet further from it at the second: F turned
+            # twice in between (a bump that may have crossed zero and come back) or passed a pole
+            # beside a root: march the stretch again in steps an eighth as long
+            elif not crossed and f * g < 0.0 and fb * gb < 0.0 and abs(fb) > abs(f):
+                finer = max(min_step, (tb - t) / 8.0)
+                if finer < (creep if t < pole else max_step) and tb - t > 8.0 * tol:
+                    pole, creep = (max(pole, tb) if t < pole else tb), finer
+                    continue
             if crossed:
                 r, fr, rx, ry, rz, e = refine(surface, ox, oy, oz, dx, dy, dz, p, t, f, g, hi, fhi, ghi, tol)
                 evals += e
