@@ -1,10 +1,14 @@
 """Faults a user meets: Ctrl-C mid-render, a damaged kernel cache, two processes compiling at once."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
+
+import pytest
 
 EQUATION = "x^2 + y^2 + z^2 + 0.3 sin(7x) sin(7y) = 1.0625"
 
@@ -13,6 +17,25 @@ def fsurf(*args, env):
     return subprocess.run([sys.executable, "-m", "fsurf", *args], capture_output=True, text=True, env=env, timeout=300)
 
 
+def threads(pid: int) -> int:
+    """How many threads the process runs now (Linux: /proc), 0 once it has gone."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return 0
+    return int(re.search(r"^Threads:\s+(\d+)", status, re.MULTILINE).group(1))
+
+
+def wait_for(condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="watches the render's threads in /proc")
 def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path, tmp_path_factory):
     out = tmp_path / "big.png"
     # every compiled piece this render uses (the 256²-and-up empty-space pre-pass too) is built first,
@@ -20,15 +43,25 @@ def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path, tmp_path_factory)
     warm = tmp_path_factory.mktemp("warm") / "warm.png"
     render = [sys.executable, "-m", "fsurf", "render", "sin(x) sin(y) sin(z) = -0.1", "--set", "adaptive_aa=0"]
     subprocess.run([*render, "--size", "256x256", "--aa", "3", "-o", str(warm)], check=True, capture_output=True)
+    # numba's second thread starts with the first parallel loop (the pre-pass, then the march) and no
+    # other library starts one: BLAS is kept to the main thread
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    env["MKL_NUM_THREADS"] = "1"
     proc = subprocess.Popen(
         [*render, "--size", "2000x2000", "--aa", "3", "-o", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=env,
     )
-    time.sleep(6)  # well into the march (ten full passes of 4 million rays take half a minute)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=120)
+    try:
+        # ten full passes of 4 million rays take half a minute and more: the signal lands inside them
+        assert wait_for(lambda: threads(proc.pid) >= 2 or proc.poll() is not None, timeout=240)
+        assert proc.poll() is None, "the render ended before it was interrupted"
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
     assert proc.returncode == 130
     assert "Traceback" not in stderr and "interrupted" in stderr
     assert list(tmp_path.iterdir()) == []
