@@ -72,8 +72,9 @@ def _evals(r) -> float:
     return r.stats["evals_per_ray_mean"] + r.stats.get("interval_evals_per_ray_mean", 0.0)
 
 
-def run(quick: bool = False, previous=None, log=print) -> list[Table]:
-    pixels = 64 if quick else 160
+def run(quick: bool = False, previous=None, log=print, pixels: int | None = None) -> list[Table]:
+    """The two tables at 160² (64² with `quick`, or `pixels`: the smoke test's tiny size)."""
+    pixels = pixels or (64 if quick else 160)
     cost = Table(
         "Stress cases: what each costs",
         [

@@ -8,6 +8,7 @@ method, that a finer marching-cubes grid is more accurate, and that the
 CSV, plot and Markdown are written.
 """
 
+import argparse
 import importlib.util
 
 import pytest
@@ -76,3 +77,34 @@ def test_outputs_are_written(results, tmp_path):
     runner.write_markdown(results, tmp_path / "RESULTS.md", plot if drew else None, quick=True, seconds=1.0)
     text = (tmp_path / "RESULTS.md").read_text()
     assert "## 2. Time against error" in text and "Machine:" in text
+
+
+def test_the_stress_part_holds_the_readme_s_miss_table():
+    """`fsurf bench --stress` is the source of the README's miss rates: at a tiny size, the default
+    marcher misses none of the thin shell, the thin torus and the double root at max_step S/50 and S/10,
+    certified misses nothing, and monotone misses the double root entirely."""
+    from bench import stress
+
+    cost, thin = stress.run(quick=True, pixels=24, log=lambda *args: None)
+    assert cost.rows and all(row["evals"] > 0 and row["frame_s"] > 0 for row in cost.rows)
+    cases = {row["case"] for row in thin.rows}
+    assert len(cases) == 3 and not thin.skipped
+    for row in thin.rows:
+        expected = 1.0 if row["method"] == "monotone" and row["case"].startswith("double root") else 0.0
+        assert row["missed"] == expected, row
+    assert {(row["method"], row["max_step"]) for row in thin.rows} == {
+        ("robust", 1 / 50),
+        ("robust", 1 / 10),
+        ("certified", None),
+        ("monotone", 1 / 50),
+        ("monotone", 1 / 10),
+    }
+
+
+def test_bench_stress_runs_only_the_stress_part(monkeypatch):
+    seen = []
+    monkeypatch.setattr(runner, "run", lambda quick, parts: seen.append((quick, parts)) or {})
+    parser = argparse.ArgumentParser()
+    runner.add_arguments(parser)
+    assert runner.from_args(parser.parse_args(["--stress", "--quick"])) == 0
+    assert seen == [(True, ["stress"])]
