@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import sys
 from pathlib import Path
 
 # the modules (paths under fsurf/) whose compiled functions call one another
@@ -39,6 +40,12 @@ def cache_dir() -> Path:
         return Path(explicit).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "fsurf"
+
+
+def cache_file(kind: str, key: str, suffix: str) -> Path:
+    """Where data made from `key` is cached: in the folder `kind`, named by its hash and the Python version."""
+    name = hashlib.sha256(key.encode()).hexdigest()[:20]
+    return cache_dir() / kind / f"{name}-py{sys.version_info[0]}{sys.version_info[1]}{suffix}"
 
 
 def sources_digest() -> str:

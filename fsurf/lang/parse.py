@@ -12,8 +12,10 @@ REPL that hits an error simply keeps the old.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import functools
+import io
 import os
 import re
 from fractions import Fraction
@@ -21,11 +23,14 @@ from pathlib import Path
 
 import sympy
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
+from lark import __version__ as lark_version
 from lark.lark import PostLex
 from lark.visitors import Interpreter
 
+from fsurf.atomic import atomic_write
 from fsurf.camera import fov_problem
 from fsurf.errors import FsurfError
+from fsurf.jitcache import cache_file
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting, Sweep
 from fsurf.lang.words import (
     CAMERA_SWEEPS,
@@ -147,14 +152,27 @@ def _grammar_path() -> Path:
 
 @functools.cache
 def _parser() -> Lark:
-    return Lark(
-        _grammar_path().read_text(encoding="utf-8"),
-        parser="lalr",
-        lexer="contextual",
-        postlex=_ParenNewlines(),
-        propagate_positions=True,
-        maybe_placeholders=False,
-    )
+    """lark's LALR parser for the grammar, its tables read from the cache folder when they are there.
+
+    Building the tables costs a new process a few tenths of a second; the
+    file is named by the grammar, the options and lark's and Python's versions,
+    so any change to them builds and writes it afresh (atomically).
+    """
+    grammar = _grammar_path().read_text(encoding="utf-8")
+    options = dict(parser="lalr", lexer="contextual", propagate_positions=True, maybe_placeholders=False)
+    path = cache_file("grammar", f"{grammar}{sorted(options.items())}lark {lark_version}", ".lark")
+    try:
+        with open(path, "rb") as file:
+            return Lark.load(file)  # the tables, the options and the postlexer (by its name)
+    except Exception:  # missing, damaged or unreadable: build the tables
+        pass
+    parser = Lark(grammar, postlex=_ParenNewlines(), **options)
+    tables = io.BytesIO()
+    parser.save(tables)
+    with contextlib.suppress(OSError, FsurfError):  # a read-only cache folder costs the next process the build
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, tables.getvalue(), sync=False)
+    return parser
 
 
 # ---- syntax errors -----------------------------------------------------------
