@@ -9,14 +9,29 @@ code in place. So fsurf's compiled modules are cached in a folder named by
 the hash of all their sources together: any change to any of them compiles
 afresh, once, and nothing else is affected (generated kernels carry the
 hashes of what they call in their own source, see fsurf/kernels/).
+
+Each of fsurf's parallel entry points (a marcher, the empty-space pre-pass,
+the sampler) is an `Entry`: compiled on first use, or loaded from that
+cache. A cold cache is told apart from a warm one by numba's own index, so
+the first compile on a machine says so in one line (`announce`, stderr by
+default) before the seconds it takes; `fsurf warmup` compiles every entry
+ahead of time. Loads from the cache skip numba's registry refresh
+(`quick_loads`): it imports and installs every typing and lowering registry
+numba has, which only compiling needs (numba's compiler refreshes them
+itself), and it was a third of a cached render's start-up.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
+import json
 import os
 import sys
+import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 # the modules (paths under fsurf/) whose compiled functions call one another
@@ -77,9 +92,147 @@ def compiled_modules():
         numba.config.CACHE_DIR = previous
 
 
-def compile_parallel(signature, function):
-    """`function` compiled for `signature`, parallel, cached under the compiled sources' hash (see above)."""
-    from numba import njit
+# --- entry points: compiled once per machine, loaded after -------------------------------
 
-    with compiled_modules():
-        return njit(signature, parallel=True, cache=True, nogil=True, error_model="numpy")(function)
+ANNOUNCE_S = 1.0  # compiles expected to take longer than this are announced
+ENTRIES: dict[str, Entry] = {}  # every entry point made in this process, by name: what `fsurf warmup` compiles
+
+
+def _to_stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+announce: Callable[[str], None] | None = _to_stderr  # where the line about a first compile goes (None: nowhere)
+
+
+class Entry:
+    """One of fsurf's parallel compiled functions: its name, its Python function, its numba signature.
+
+    `signature` is a function returning the signature (numba types are made
+    only when needed). `estimate_s` is what compiling it took on a 2-core
+    machine, the figure a first compile announces until this machine has
+    timed its own (kept in the cache folder's compile_times.json).
+    """
+
+    def __init__(self, name: str, function: Callable, signature: Callable, estimate_s: float = 5.0):
+        self.name, self.function, self.signature, self.estimate_s = name, function, signature, estimate_s
+        self._loaded = None
+        self._lock = threading.Lock()
+        ENTRIES[name] = self
+
+    @functools.cached_property
+    def dispatcher(self):
+        """numba's dispatcher, not compiled yet; its cache folder is fixed here, when numba sets up caching."""
+        from numba import njit
+
+        with compiled_modules():
+            return njit(parallel=True, cache=True, nogil=True, error_model="numpy")(self.function)
+
+    def cached(self) -> bool:
+        """Whether numba's cache holds this entry's machine code for this machine (True when it cannot tell)."""
+        if self._loaded is not None:
+            return True
+        try:  # numba's index of the function's cache file, looked up by the key numba itself uses
+            cache = self.dispatcher._cache
+            key = cache._index_key(self.signature(), self.dispatcher.targetctx.codegen())
+            return key in cache._cache_file._load_index()
+        except Exception:
+            return True
+
+    def expected_s(self) -> float:
+        """How long compiling it should take here: this machine's last time, else the estimate."""
+        return float(_compile_times().get(self.name, self.estimate_s))
+
+    def load(self):
+        """The compiled dispatcher: loaded from the cache, or compiled now (and timed, for the next estimate)."""
+        with self._lock:
+            if self._loaded is None:
+                cold = not self.cached()
+                start = time.perf_counter()
+                with compiled_modules(), quick_loads():
+                    self.dispatcher.compile(self.signature())
+                self.dispatcher.disable_compile()  # as with a signature given up front: no other types
+                if cold:
+                    _record_compile_time(self.name, time.perf_counter() - start)
+                self._loaded = self.dispatcher
+            return self._loaded
+
+
+def prepare(entries) -> None:
+    """Load `entries`; when some must be compiled first and that takes more than a second, say so once."""
+    entries = list(dict.fromkeys(entries))
+    cold = [entry for entry in entries if not entry.cached()]
+    seconds = sum(entry.expected_s() for entry in cold)
+    if cold and seconds > ANNOUNCE_S and announce is not None:
+        names = ", ".join(entry.name for entry in cold)
+        announce(f"compiling fsurf's {names} for this machine, once (≈{seconds:.0f} s; 'fsurf warmup' does it ahead)")
+    for entry in entries:
+        entry.load()
+
+
+def _times_path() -> Path:
+    return cache_dir() / "compile_times.json"
+
+
+def _compile_times() -> dict:
+    try:
+        return json.loads(_times_path().read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _record_compile_time(name: str, seconds: float) -> None:
+    path = _times_path()
+    partial = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with contextlib.suppress(OSError):  # only an estimate is lost
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial.write_text(json.dumps({**_compile_times(), name: round(seconds, 1)}, indent=1, sort_keys=True))
+        os.replace(partial, path)  # whole, for a process reading it beside this one
+
+
+# --- loading without numba's registry refresh ---------------------------------------------
+
+_quick = threading.local()
+
+
+@contextlib.contextmanager
+def quick_loads():
+    """While active (in this thread), numba loads cached machine code after starting only its runtime.
+
+    numba's loader first refreshes its typing and target contexts: it imports
+    and installs every registry of implementations it has, which compiling
+    needs and loading does not (the machine code links against numba's C
+    helpers and runtime, installed when the context starts, and its parallel
+    runtime, started as the code is rebuilt). Compiling still refreshes
+    first, in numba's compiler. FSURF_FULL_LOADS=1 turns this off.
+    """
+    if os.environ.get("FSURF_FULL_LOADS") or not _install_quick_loads():
+        yield
+        return
+    before = getattr(_quick, "on", False)
+    _quick.on = True
+    try:
+        yield
+    finally:
+        _quick.on = before
+
+
+@functools.cache
+def _install_quick_loads() -> bool:
+    """Wrap numba's cache loader once; False when this numba's loader does not look as expected."""
+    from numba.core import caching
+    from numba.core.runtime import rtsys
+
+    full = caching.Cache.load_overload
+    if not all(hasattr(caching.Cache, name) for name in ("_guard_against_spurious_io_errors", "_load_overload")):
+        return False
+
+    def load_overload(self, sig, target_context):
+        if not getattr(_quick, "on", False):
+            return full(self, sig, target_context)
+        with self._guard_against_spurious_io_errors():
+            rtsys.initialize(target_context)  # the runtime (NRT) the machine code calls
+            return self._load_overload(sig, target_context)
+
+    caching.Cache.load_overload = load_overload
+    return True

@@ -8,7 +8,6 @@ first-class function, so it is compiled once per machine.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -18,7 +17,7 @@ from fsurf.errors import FsurfError
 from fsurf.fourier.files import grid_axes
 from fsurf.fourier.files import save as save_samples
 from fsurf.fourier.spec import resolve_boxes
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import surface_type
 from fsurf.kernels.surface import compile_surface
 from fsurf.lang.statements import Env
@@ -74,11 +73,17 @@ def _sample_loop(surface, p, xs, ys, zs, out):
                 out[i, j, k] = surface(xs[i], ys[j], zs[k], p)[0]
 
 
-@functools.cache
-def _sampler():
+def _signature():
     f8 = types.float64[::1]
-    signature = types.void(surface_type, f8, f8, f8, f8, types.float64[:, :, ::1])
-    return compile_parallel(signature, _sample_loop)
+    return types.void(surface_type, f8, f8, f8, f8, types.float64[:, :, ::1])
+
+
+ENTRY = Entry("sampler", _sample_loop, _signature, estimate_s=2.0)
+
+
+def _sampler():
+    """The compiled entry point."""
+    return ENTRY.load()
 
 
 def sample_kernel(surface, p: np.ndarray, box, shape, periodic: bool) -> np.ndarray:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from fsurf.atomic import atomic_write
 from fsurf.errors import FsurfError
-from fsurf.jitcache import cache_dir
+from fsurf.jitcache import cache_dir, quick_loads
 
 _lock = threading.RLock()
 _modules: dict[str, object] = {}
@@ -60,7 +60,8 @@ def _import(name: str, path: Path):
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # numba's cache looks the module up by name
     try:
-        spec.loader.exec_module(module)
+        with quick_loads():  # its @njit with a signature loads (or compiles) the kernel as the module runs
+            spec.loader.exec_module(module)
     except Exception:
         del sys.modules[name]
         raise

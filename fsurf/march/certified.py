@@ -30,7 +30,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 from fsurf.kernels.inclusion import down, iadd, imul, up
 from fsurf.kernels.signatures import interval_type, surface_type
 from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, box_array, clip, finite, refine
@@ -167,11 +167,9 @@ def _march_certified(
         flags[i] = certified
 
 
-@functools.cache
-def load() -> Callable:
-    """The parallel certified marcher, compiled (or loaded from numba's cache) on first use."""
+def _signature():
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
-    signature = types.void(
+    return types.void(
         surface_type,
         interval_type,
         f8_2d,
@@ -185,7 +183,14 @@ def load() -> Callable:
         types.int64[:, ::1],
         types.boolean[::1],
     )
-    return compile_parallel(signature, _march_certified)
+
+
+ENTRY = Entry("certified marcher", _march_certified, _signature, estimate_s=8.0)
+
+
+def load() -> Callable:
+    """The parallel certified marcher, compiled (or loaded from numba's cache) on first use."""
+    return ENTRY.load()
 
 
 def march(surface, interval, params, origins, directions, bounds, settings: MarchSettings, progress=None) -> Hits:

@@ -9,8 +9,9 @@
   first narrows each pixel's ray to what interval bounds allow
   (fsurf.march.skip) where that pays off.
 
-Everything is compiled (or loaded from the cache) when the Marcher is made,
-so a caller can time that apart from the march itself.
+A Marcher names the compiled entry points it needs (`entries`); the caller
+loads them (fsurf.jitcache.prepare), which compiles them once per machine
+and says so, and can time that apart from the march itself.
 """
 
 from __future__ import annotations
@@ -20,9 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fsurf.kernels.interval import compile_interval
-from fsurf.kernels.polynomial import PolynomialSurface, plan
-from fsurf.march import certified, robust, roots, skip
 from fsurf.march.rays import Hits
 
 
@@ -35,8 +33,9 @@ class Marcher:
     params: np.ndarray
     reason: str  # what stats["solver"] says: "polynomial (degree 4)", or why the scene is marched
     interval: object | None = None  # the certified marcher's interval kernel
-    polynomial: PolynomialSurface | None = None
+    polynomial: object | None = None  # fsurf.kernels.polynomial.PolynomialSurface
     skipper: object | None = None  # the empty-space pre-pass's interval kernel (F alone)
+    entries: tuple = ()  # the compiled entry points (fsurf.jitcache.Entry) its rays need
 
     def march(
         self, origins: np.ndarray, directions: np.ndarray, progress: Callable[[float], None] | None = None, window=None
@@ -45,15 +44,23 @@ class Marcher:
         scene = self.scene
         bounds, settings = scene.bounds, scene.march_settings()
         if self.interval is not None:
+            from fsurf.march import certified
+
             return certified.march(
                 self.surface, self.interval, self.params, origins, directions, bounds, settings, progress
             )
         if self.polynomial is not None:
+            from fsurf.march import roots
+
             return roots.march(
                 self.polynomial, self.surface, self.params, origins, directions, bounds, settings, progress
             )
+        from fsurf.march import robust
+
         span = None  # empty-space skipping, for the grid of pixel centres (supersampled pixels march whole)
         if self.skipper is not None and origins.ndim == 3:
+            from fsurf.march import skip
+
             span = skip.grid_span(self.skipper, self.params, origins, directions, scene, window)
         hits = robust.march(
             self.surface, self.params, origins, directions, bounds, settings, scene.method, progress,
@@ -65,17 +72,33 @@ class Marcher:
 
 
 def choose(scene, expr, kernel) -> Marcher:
-    """The marcher for `scene` whose F (fourier boxes resolved) is `expr`, compiled into `kernel`."""
+    """The marcher for `scene` whose F (fourier boxes resolved) is `expr`, compiled into `kernel`.
+
+    Only the modules the scene needs are imported, and the Marcher names only
+    the compiled entry points they need.
+    """
     names, text = scene.equation.parameters, scene.equation.text
     params = kernel.parameter_array(scene.env.parameters)
     if scene.method == "certified":
+        from fsurf.kernels.interval import compile_interval
+        from fsurf.march import certified, skip
+
         interval = compile_interval(expr, names, text)
-        certified.load()
-        return Marcher(scene, kernel.surface, params, "certified marching", interval=interval)
+        entries = (certified.ENTRY, skip.ENTRY)  # its tile pre-pass is skip's
+        return Marcher(scene, kernel.surface, params, "certified marching", interval=interval, entries=entries)
+    from fsurf.kernels.polynomial import plan
+    from fsurf.march import robust
+
     solver = plan(expr, names, text, method=scene.method, enabled=scene.switch("polynomial"))
-    robust.load()  # compiled once per machine, then loaded from numba's cache (and the polynomial's fallback)
     if solver.surface is not None:
-        roots.load()  # a polynomial F is solved along each ray, not marched
-        return Marcher(scene, kernel.surface, params, solver.reason, polynomial=solver.surface)
-    skipper = skip.interval_kernel(scene, expr, names) if scene.method == "robust" else None
-    return Marcher(scene, kernel.surface, params, solver.reason, skipper=skipper)
+        from fsurf.march import roots
+
+        entries = (roots.ENTRY, robust.ENTRY)  # a polynomial F is solved along each ray; robust takes what it cannot
+        return Marcher(scene, kernel.surface, params, solver.reason, polynomial=solver.surface, entries=entries)
+    skipper = None
+    if scene.method == "robust":
+        from fsurf.march import skip
+
+        skipper = skip.interval_kernel(scene, expr, names)  # None where skipping is off or does not pay
+    entries = (robust.ENTRY,) if skipper is None else (robust.ENTRY, skip.ENTRY)
+    return Marcher(scene, kernel.surface, params, solver.reason, skipper=skipper, entries=entries)

@@ -37,7 +37,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import surface_type
 from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, box_array, clip, finite, refine
 
@@ -255,14 +255,19 @@ def _march_rays(surface, method, origins, directions, starts, ends, box, params,
         evals_out[i] = evals
 
 
-@functools.cache
-def load() -> Callable:
-    """The parallel entry point, compiled (or loaded from numba's cache) on first use."""
+def _signature():
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
-    signature = types.void(
+    return types.void(
         surface_type, types.int64, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1]
     )
-    return compile_parallel(signature, _march_rays)
+
+
+ENTRY = Entry("robust marcher", _march_rays, _signature, estimate_s=8.0)
+
+
+def load() -> Callable:
+    """The parallel entry point, compiled (or loaded from numba's cache) on first use."""
+    return ENTRY.load()
 
 
 def march(

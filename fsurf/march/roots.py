@@ -31,7 +31,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 from fsurf.kernels.polynomial import ROUNDING, PolynomialSurface
 from fsurf.kernels.signatures import along_type, surface_type
 from fsurf.march import robust
@@ -265,11 +265,9 @@ def _solve_rays(
             fell[i] = status == _FALLBACK
 
 
-@functools.cache
-def load() -> Callable:
-    """The parallel polynomial solver, compiled (or loaded from numba's cache) once per machine."""
+def _signature():
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
-    signature = types.void(
+    return types.void(
         surface_type,
         along_type,
         types.int64,
@@ -285,7 +283,14 @@ def load() -> Callable:
         types.int64[::1],
         types.boolean[::1],
     )
-    return compile_parallel(signature, _solve_rays)
+
+
+ENTRY = Entry("polynomial solver", _solve_rays, _signature, estimate_s=8.0)
+
+
+def load() -> Callable:
+    """The parallel polynomial solver, compiled (or loaded from numba's cache) once per machine."""
+    return ENTRY.load()
 
 
 def march(

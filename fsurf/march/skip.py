@@ -36,7 +36,7 @@ from numba import njit, prange, types
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
 from fsurf.fourier.spec import Fourier
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 from fsurf.kernels.cache import load_generated
 from fsurf.kernels.inclusion import down, up
 from fsurf.kernels.interval import generate_source
@@ -173,12 +173,17 @@ def _tile_span(interval, origins, directions, box, params, settings, levels, sta
                     )  # fmt: skip
 
 
-@functools.cache
+def _signature():
+    f8_3d, f8_2d, f8_1d = types.float64[:, :, ::1], types.float64[:, ::1], types.float64[::1]
+    return types.void(interval_type, f8_3d, f8_3d, f8_1d, f8_1d, f8_1d, types.int64[:, ::1], f8_2d, f8_2d, f8_2d)
+
+
+ENTRY = Entry("empty-space pre-pass", _tile_span, _signature, estimate_s=4.0)
+
+
 def load() -> Callable:
     """The parallel pre-pass, compiled (or loaded from numba's cache) on first use."""
-    f8_3d, f8_2d, f8_1d = types.float64[:, :, ::1], types.float64[:, ::1], types.float64[::1]
-    signature = types.void(interval_type, f8_3d, f8_3d, f8_1d, f8_1d, f8_1d, types.int64[:, ::1], f8_2d, f8_2d, f8_2d)
-    return compile_parallel(signature, _tile_span)
+    return ENTRY.load()
 
 
 def pays_off(expr, rays: int) -> bool:
@@ -196,21 +201,25 @@ def pays_off(expr, rays: int) -> bool:
     return rays >= MIN_RAYS or bool(expr.atoms(Fourier))
 
 
+def wanted(scene, expr) -> bool:
+    """Whether the scene's rays get the pre-pass: `skip_empty` is on and it pays off."""
+    return scene.switch("skip_empty") and pays_off(expr, scene.width * scene.height)
+
+
 def interval_kernel(scene, expr, parameters: tuple[str, ...]):
     """The interval kernel the pre-pass needs, or None where skipping is off (`set skip_empty=0`),
     does not pay off (`pays_off`) or F has a function with no interval bound; compiled (or
-    loaded from the disk cache) only then.
+    loaded from the disk cache) only then. The pre-pass itself (`ENTRY`) loads on first use.
 
     It bounds F alone (its gradient bounds are 0): the pre-pass needs no more,
     and bounding ∇F too costs two to three times as much per box.
     """
-    if not scene.switch("skip_empty") or not pays_off(expr, scene.width * scene.height):
+    if not wanted(scene, expr):
         return None
     try:
         interval = _value_kernel(expr, tuple(parameters), scene.equation.text)
     except FsurfError:
         return None  # marching every ray from its box entry is always right
-    load()
     return interval
 
 
