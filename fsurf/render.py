@@ -20,11 +20,13 @@ import numpy as np
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
 from fsurf.fourier.spec import resolve_boxes
+from fsurf.jitcache import prepare
 from fsurf.kernels.surface import Kernel, compile_surface, generate_source
 from fsurf.lang.statements import Env
 from fsurf.march.marcher import choose
 from fsurf.scene import UNSET, Scene, override, scene_from_text
-from fsurf.shade import edge_pixels, hit_normals, shade
+from fsurf.shade import ENTRY as shade_entry
+from fsurf.shade import edge_pixels, shade
 from fsurf.version import __version__
 
 
@@ -157,7 +159,8 @@ def render_scene(
     expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
     kernel = compile_surface(expr, equation.parameters, equation.text)
     t_marcher = time.perf_counter()
-    marcher = choose(scene, expr, kernel)  # compiled once per machine, then loaded from numba's cache
+    marcher = choose(scene, expr, kernel)
+    prepare([*marcher.entries, shade_entry])  # compiled once per machine (and said so), then loaded from numba's cache
     marcher_s = time.perf_counter() - t_marcher
     compile_s = time.perf_counter() - t0
 
@@ -195,12 +198,13 @@ def render_scene(
 
     t2 = time.perf_counter()
     colours = dict(front=scene.front, back=scene.back, background=scene.background)
+    rgba, normal = shade(t, grad, dirs, basis, **colours)  # compiled: one pass over the rays
     hit = np.isfinite(t)
     depth = np.where(hit, t, np.inf)
-    normal = hit_normals(hit, grad)
     selected = edge_pixels(hit, depth, normal, dirs, scene.size())[inner] if adaptive else None
-    origins, dirs, hit, depth, normal, evals = (a[inner] for a in (origins, dirs, hit, depth, normal, evals))
-    rgba = shade(hit, normal, dirs, basis, **colours)
+    origins, dirs, hit, depth, normal, rgba, evals = (
+        a[inner] for a in (origins, dirs, hit, depth, normal, rgba, evals)
+    )
     per_ray = evals.astype(np.int64)  # evaluations per pixel, over all its samples
     if len(passes) > 1:
         # supersample the selected pixels (all of them with adaptive_aa=0): march only their rays,
@@ -216,8 +220,7 @@ def render_scene(
             sub_t, sub_grad, sub_evals = march_pass(sub_origins, sub_dirs, share)
             march_s += time.perf_counter() - t3
             t2 += time.perf_counter() - t3
-            sub_hit = np.isfinite(sub_t)
-            colour_sum += shade(sub_hit, hit_normals(sub_hit, sub_grad), sub_dirs, basis, **colours)
+            colour_sum += shade(sub_t, sub_grad, sub_dirs, basis, **colours)[0]
             per_ray[selected] += sub_evals
             rays_marched += sub_t.size
         rgba[selected] = colour_sum / len(passes)

@@ -12,20 +12,28 @@ set, which makes the image opaque.
 The colour of a hit depends only on its normal, its side and the ray, so a
 pixel whose neighbours agree on those is uniform: `edge_pixels` finds the
 others, the only pixels adaptive supersampling needs to sample again.
+
+Shading is one compiled, parallel pass over the rays (`shade`): the normal
+and the colour of each hit, the background of each miss, written straight
+into the two output arrays, so it costs a few milliseconds at 512².
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import prange, types
 
 from fsurf.colour import srgb_decode as srgb_to_linear
+from fsurf.jitcache import Entry
 
 AMBIENT = 0.10
 HEADLIGHT = 0.55
 KEY_LIGHT = 0.45
 KEY_DIRECTION = (-0.45, 0.75, 0.5)  # camera space: left, up, towards the viewer
 SPECULAR = 0.25
-SHININESS = 48.0
+SHININESS = 48  # a whole number: the power is a few multiplications
 
 EDGE_NORMAL_ANGLE = 8.0  # degrees between neighbours' normals beyond which a pixel's colour may vary
 EDGE_DEPTH_JUMP = 0.01  # a depth step beyond this share of the scene size (and beyond a steep slope) is an edge
@@ -35,63 +43,80 @@ FRONT = (0.95, 0.70, 0.25)  # sRGB: warm gold
 BACK = (0.30, 0.55, 0.95)  # sRGB: cool blue
 
 
-def unit_normals(grad: np.ndarray) -> np.ndarray:
-    """∇F / |∇F|; NaN where there is no hit or the gradient vanishes.
+def _shade_loop(t, grad, directions, key, front, back, background, normal, rgba):
+    """Per ray: its unit normal (NaN for none) and its colour, or the background where nothing was hit."""
+    for i in prange(t.shape[0]):
+        if not t[i] - t[i] == 0.0:  # no hit: inf (or NaN)
+            normal[i, 0], normal[i, 1], normal[i, 2] = math.nan, math.nan, math.nan
+            for c in range(4):
+                rgba[i, c] = background[c]
+            continue
+        # -- the unit normal ∇F/|∇F|: divided by the largest component first, so |∇F| of 1e200
+        # neither overflows nor underflows; NaN where the gradient vanishes or is not finite
+        gx, gy, gz = grad[i, 0], grad[i, 1], grad[i, 2]
+        scale = 1.0 / max(abs(gx), abs(gy), abs(gz))
+        nx, ny, nz = gx * scale, gy * scale, gz * scale
+        scale = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx * scale, ny * scale, nz * scale
+        if not (nx - nx == 0.0 and ny - ny == 0.0 and nz - nz == 0.0):
+            normal[i, 0], normal[i, 1], normal[i, 2] = math.nan, math.nan, math.nan
+            nx, ny, nz = 0.0, 0.0, 0.0  # shaded by the ambient light alone
+        else:
+            normal[i, 0], normal[i, 1], normal[i, 2] = nx, ny, nz
+        # -- which side: the ray arrives from F > 0 when ∇F·d <= 0; turn the normal to the viewer
+        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
+        outside = nx * dx + ny * dy + nz * dz <= 0.0
+        if not outside:
+            nx, ny, nz = -nx, -ny, -nz
+        # -- light: headlight, key light, and a highlight halfway between the key and the view
+        head = min(max(-(nx * dx + ny * dy + nz * dz), 0.0), 1.0)
+        lit = min(max(nx * key[0] + ny * key[1] + nz * key[2], 0.0), 1.0)
+        diffuse = HEADLIGHT * head + KEY_LIGHT * lit
+        hx, hy, hz = key[0] - dx, key[1] - dy, key[2] - dz
+        towards = (nx * hx + ny * hy + nz * hz) / math.sqrt(hx * hx + hy * hy + hz * hz)
+        spec = SPECULAR * min(max(towards, 0.0), 1.0) ** SHININESS
+        base = front if outside else back
+        for c in range(3):
+            rgba[i, c] = min(max(base[c] * (AMBIENT + diffuse) + spec, 0.0), 1.0)
+        rgba[i, 3] = 1.0
 
-    The gradient is first divided by its largest component, so |∇F| of 1e200
-    (huge coefficients) neither overflows nor underflows on the way.
-    """
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        scaled = grad / np.abs(grad).max(axis=-1, keepdims=True)
-        n = scaled / np.linalg.norm(scaled, axis=-1, keepdims=True)
-    n[~np.isfinite(n).all(axis=-1)] = np.nan
-    return n
+
+def _signature():
+    f8_1d, f8_2d = types.float64[::1], types.float64[:, ::1]
+    return types.void(f8_1d, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.float32[:, ::1])
 
 
-def hit_normals(hit: np.ndarray, grad: np.ndarray) -> np.ndarray:
-    """Unit normals where `hit`, NaN elsewhere: the misses' gradients are never looked at."""
-    normal = np.full(grad.shape, np.nan)
-    normal[hit] = unit_normals(grad[hit])
-    return normal
+ENTRY = Entry("shader", _shade_loop, _signature, estimate_s=2.0)
 
 
-def shade(
-    hit: np.ndarray,
-    normal: np.ndarray,
-    directions: np.ndarray,
-    basis,
-    front=FRONT,
-    back=BACK,
-    background=None,
-) -> np.ndarray:
-    """RGBA (H, W, 4) float32 for the hit mask, unit normals and ray directions.
+def shade(t: np.ndarray, grad: np.ndarray, directions: np.ndarray, basis, front=FRONT, back=BACK, background=None):
+    """(rgba, normal) for rays' hits: t (...), ∇F there (..., 3) and the rays' unit directions (..., 3).
 
-    `basis` is the camera's (eye, right, up, forward), which places the key light.
+    rgba (..., 4) is float32 linear colour, premultiplied: the background
+    (alpha 0 unless a background colour is set) where t is inf. normal
+    (..., 3) holds the unit normals, NaN where nothing was hit or ∇F vanishes.
+    `basis` is the camera's (eye, right, up, forward), which places the key
+    light. One compiled pass over the rays; only the two outputs are allocated.
     """
     _, right, up, forward = basis
     key = KEY_DIRECTION[0] * right + KEY_DIRECTION[1] * up - KEY_DIRECTION[2] * forward
     key = key / np.linalg.norm(key)
-    rgba = np.zeros(hit.shape + (4,), dtype=np.float32)
+    fill = np.zeros(4)
     if background is not None:
-        rgba[..., :3] = srgb_to_linear(background)
-        rgba[..., 3] = 1.0
-    if not hit.any():
-        return rgba
-    n = np.nan_to_num(normal[hit])
-    d = directions[hit]
-    facing = np.einsum("ij,ij->i", n, d)
-    outside = facing <= 0.0  # the ray arrives from F > 0
-    n = np.where(outside[:, None], n, -n)  # the normal that faces the viewer
-    view = -d
-    diffuse = HEADLIGHT * np.clip(np.einsum("ij,ij->i", n, view), 0, 1)
-    diffuse += KEY_LIGHT * np.clip(n @ key, 0, 1)
-    half = (key + view) / np.linalg.norm(key + view, axis=-1, keepdims=True)
-    spec = SPECULAR * np.clip(np.einsum("ij,ij->i", n, half), 0, 1) ** SHININESS
-    base = np.where(outside[:, None], srgb_to_linear(front), srgb_to_linear(back))
-    colour = base * (AMBIENT + diffuse)[:, None] + spec[:, None]
-    rgba[hit, :3] = np.clip(colour, 0, 1)
-    rgba[hit, 3] = 1.0
-    return rgba
+        fill[:3], fill[3] = srgb_to_linear(background), 1.0
+    shape = t.shape
+    n = t.size
+    rgba, normal = np.empty((n, 4), dtype=np.float32), np.empty((n, 3))
+    colours = (np.asarray(srgb_to_linear(c), dtype=np.float64) for c in (front, back))
+    ENTRY.load()(
+        _flat(t, n, 1).reshape(n), _flat(grad, n, 3), _flat(directions, n, 3), key, *colours, fill, normal, rgba
+    )
+    return rgba.reshape(*shape, 4), normal.reshape(*shape, 3)
+
+
+def _flat(a: np.ndarray, n: int, width: int) -> np.ndarray:
+    """`a` as a C-contiguous (n, width) float64 array: a view where it already is one."""
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(n, width)
 
 
 def edge_pixels(hit: np.ndarray, depth: np.ndarray, normal: np.ndarray, directions: np.ndarray, size: float):

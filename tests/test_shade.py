@@ -1,0 +1,84 @@
+"""The compiled shading pass against the same lighting written out in NumPy, case by case."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fsurf import shade
+from fsurf.camera import Pinhole
+from fsurf.colour import srgb_decode
+
+
+def reference(t, grad, directions, basis, front=shade.FRONT, back=shade.BACK, background=None):
+    """The lighting model in plain NumPy: what `shade.shade` must compute."""
+    _, right, up, forward = basis
+    k = shade.KEY_DIRECTION
+    key = k[0] * right + k[1] * up - k[2] * forward
+    key /= np.linalg.norm(key)
+    hit = np.isfinite(t)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        scaled = grad / np.abs(grad).max(axis=-1, keepdims=True)
+        normal = scaled / np.linalg.norm(scaled, axis=-1, keepdims=True)
+    normal[~np.isfinite(normal).all(axis=-1) | ~hit] = np.nan
+    rgba = np.zeros(t.shape + (4,))
+    if background is not None:
+        rgba[..., :3], rgba[..., 3] = srgb_decode(background), 1.0
+    n = np.nan_to_num(normal)
+    outside = (n * directions).sum(-1) <= 0
+    n = np.where(outside[..., None], n, -n)
+    view = -directions
+    diffuse = shade.HEADLIGHT * np.clip((n * view).sum(-1), 0, 1) + shade.KEY_LIGHT * np.clip(n @ key, 0, 1)
+    half = (key + view) / np.linalg.norm(key + view, axis=-1, keepdims=True)
+    spec = shade.SPECULAR * np.clip((n * half).sum(-1), 0, 1) ** shade.SHININESS
+    base = np.where(outside[..., None], srgb_decode(front), srgb_decode(back))
+    colour = np.clip(base * (shade.AMBIENT + diffuse)[..., None] + spec[..., None], 0, 1)
+    rgba[hit, :3], rgba[hit, 3] = colour[hit], 1.0
+    return rgba, normal
+
+
+@pytest.fixture(scope="module")
+def rays():
+    rng = np.random.default_rng(7)
+    shape = (37, 53)
+    d = rng.normal(size=shape + (3,))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    grad = rng.normal(size=shape + (3,)) * 10.0 ** rng.uniform(-3, 3, size=shape + (1,))
+    t = np.where(rng.random(shape) < 0.6, rng.uniform(1, 20, shape), np.inf)
+    grad[0, :5] = 0.0  # a vanishing gradient: no normal, ambient light only
+    grad[1, :5] = np.nan
+    grad[2, :5] = [1e200, -3e199, 2e198]  # |∇F| would overflow without the scaling
+    grad[3, :5] = [1e-200, 2e-201, -1e-200]
+    t[:4, :5] = 5.0
+    t[4, :5] = np.nan  # an undefined depth is no hit
+    return t, grad, d, Pinhole(eye=(3.0, 4.0, 5.0)).basis()
+
+
+@pytest.mark.parametrize("background", [None, (1.0, 1.0, 1.0), (0.1, 0.2, 0.3)])
+def test_compiled_shading_matches_the_numpy_lighting_model(rays, background):
+    t, grad, d, basis = rays
+    rgba, normal = shade.shade(t, grad, d, basis, front=(0.9, 0.1, 0.2), back=(0.2, 0.8, 0.4), background=background)
+    want_rgba, want_normal = reference(t, grad, d, basis, (0.9, 0.1, 0.2), (0.2, 0.8, 0.4), background)
+    assert rgba.dtype == np.float32 and rgba.shape == t.shape + (4,) and normal.shape == t.shape + (3,)
+    np.testing.assert_allclose(rgba, want_rgba, atol=2e-6)
+    np.testing.assert_array_equal(np.isnan(normal), np.isnan(want_normal))
+    np.testing.assert_allclose(normal, want_normal, atol=1e-12)
+
+
+def test_special_cases(rays):
+    t, grad, d, basis = rays
+    rgba, normal = shade.shade(t, grad, d, basis)
+    assert np.isnan(normal[:2, :5]).all()  # vanishing and NaN gradients: no normal ...
+    assert (rgba[:2, :5, 3] == 1).all()  # ... but still hits, lit by the ambient light
+    np.testing.assert_allclose(np.linalg.norm(normal[2:4, :5], axis=-1), 1.0, rtol=1e-14)
+    assert (rgba[4, :5] == 0).all() and np.isnan(normal[4, :5]).all()
+
+
+def test_flat_and_strided_inputs(rays):
+    """(N,) rays (the supersampled pixels) and non-contiguous views (a tile cut from a grown window)."""
+    t, grad, d, basis = rays
+    whole, _ = shade.shade(t, grad, d, basis)
+    flat, _ = shade.shade(t.ravel(), grad.reshape(-1, 3), d.reshape(-1, 3), basis)
+    np.testing.assert_array_equal(flat.reshape(whole.shape), whole)
+    part, _ = shade.shade(t[3:20, 5:40], grad[3:20, 5:40], d[3:20, 5:40], basis)
+    np.testing.assert_array_equal(part, whole[3:20, 5:40])
