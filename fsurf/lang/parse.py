@@ -46,6 +46,7 @@ from fsurf.lang.words import (
     ORBIT_KEYS,
     SETTINGS_KEYS,
     SWITCH_KEYS,
+    VIEWS,
     reserved,
 )
 from fsurf.symbols import COORDINATES, Cbrt, parameter
@@ -93,6 +94,7 @@ _USAGE = {
     "fov": "fov 40",
     "orbit": "orbit theta=30, phi=20, distance=20",
     "method": "method " + " | ".join(METHODS),
+    "view": "view " + " | ".join(VIEWS),
     "front": 'front gold  or  front "#ffcc00"  or  front 1, 0.8, 0',
     "back": 'back gold  or  back "#ffcc00"  or  back 1, 0.8, 0',
     "background": 'background white  or  background "#202020"',
@@ -479,6 +481,13 @@ class _Builder(Interpreter):
         if str(name) not in METHODS:
             hint = _did_you_mean(str(name), METHODS) or f" (choose {', '.join(METHODS)})"
             raise self.fail(f"unknown method '{name}'{hint}", name)
+        return self._setting(tree, str(name))
+
+    def view(self, tree):
+        name = tree.children[1]
+        if str(name) not in VIEWS:
+            hint = _did_you_mean(str(name), VIEWS) or f" (choose {', '.join(VIEWS)})"
+            raise self.fail(f"unknown view '{name}'{hint}", name)
         return self._setting(tree, str(name))
 
     def front(self, tree):

@@ -36,7 +36,7 @@ COORDINATES = ("x", "y", "z")
 CONSTANTS = ("pi", "e", "tau")
 KEYWORDS = (
     "size", "bounds", "eye", "look_at", "lookat", "up", "fov", "orbit",
-    "method", "front", "back", "background", "aa", "set", "save", "none", "animate",
+    "method", "view", "front", "back", "background", "aa", "set", "save", "none", "animate",
 )  # fmt: skip
 # animate: the words it takes (keywords only inside it), what it sweeps besides parameters, its eases
 ANIMATE_WORDS = ("from", "to", "ease", "frames", "fps")
@@ -50,6 +50,7 @@ MARCH_KEYS = ("max_steps", "min_step", "max_step", "tol", "max_distance")
 SWITCH_KEYS = ("polynomial", "adaptive_aa", "skip_empty")
 SETTINGS_KEYS = MARCH_KEYS + SWITCH_KEYS
 METHODS = ("robust", "newton", "monotone", "certified")
+VIEWS = ("shaded", "evals", "fit")  # view shaded | evals (what the image shows); view fit (where the camera stands)
 ORBIT_KEYS = ("theta", "phi", "distance")
 COLOURS = {
     "white": "#ffffff", "black": "#000000", "grey": "#808080", "gray": "#808080",
