@@ -100,5 +100,6 @@ def choose(scene, expr, kernel) -> Marcher:
         from fsurf.march import skip
 
         skipper = skip.interval_kernel(scene, expr, names)  # None where skipping is off or does not pay
-    entries = (robust.ENTRY,) if skipper is None else (robust.ENTRY, skip.ENTRY)
+    marching = robust.ENTRIES[scene.method]
+    entries = (marching,) if skipper is None else (marching, skip.ENTRY)
     return Marcher(scene, kernel.surface, params, solver.reason, skipper=skipper, entries=entries)

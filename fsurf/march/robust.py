@@ -41,7 +41,6 @@ from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import surface_type
 from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, box_array, clip, finite, refine
 
-MARCHERS = {"robust": 0, "newton": 1, "monotone": 2}  # the compiled loop's code for each method here
 OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it rather than creep up
 EDGE_ITERS = 64  # bisection iterations to find where F stops being defined
 DIP_ITERS = 40  # bisection iterations to find a local minimum of |F| between samples
@@ -228,46 +227,71 @@ def _newton(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, tol, max_steps):
     return math.inf, math.nan, math.nan, math.nan, evals
 
 
-def _march_rays(surface, method, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out):
-    min_step, max_step, tol = settings[0], settings[1], settings[2]
-    max_steps, max_distance = int(settings[3]), settings[4]
+@_jit(inline="always")
+def _segment(origins, directions, starts, ends, box, max_distance, i):
+    """Ray i, and the part [t0, t1] of it to march: inside the box, and inside [start, end] (fsurf.march.skip)."""
+    ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
+    dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
+    t0, t1 = clip(ox, oy, oz, dx, dy, dz, box, max_distance)
+    return ox, oy, oz, dx, dy, dz, max(t0, starts[i]), min(t1, ends[i])
+
+
+@_jit(inline="always")
+def _store(t_out, grad_out, evals_out, i, hit):
+    t_out[i], grad_out[i, 0], grad_out[i, 1], grad_out[i, 2], evals_out[i] = hit
+
+
+# One parallel entry point per method, each compiled only when a scene uses it (compiling the three
+# together took twice as long as robust alone). Each writes t, ∇F and evaluations for every ray.
+
+
+def _march_robust(surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out):
+    min_step, max_step, tol, max_steps = settings[0], settings[1], settings[2], int(settings[3])
     for i in prange(origins.shape[0]):
-        ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
-        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
-        t0, t1 = clip(ox, oy, oz, dx, dy, dz, box, max_distance)
-        t0, t1 = max(t0, starts[i]), min(t1, ends[i])  # no surface outside [start, end] (fsurf.march.skip)
-        if not t0 <= t1:
-            t, gx, gy, gz, evals = math.inf, math.nan, math.nan, math.nan, 0
-        elif method == 0:
-            t, gx, gy, gz, evals = _robust(
-                surface, ox, oy, oz, dx, dy, dz, params, t0, t1, min_step, max_step, tol, max_steps
-            )
-        elif method == 1:
-            t, gx, gy, gz, evals = _newton(surface, ox, oy, oz, dx, dy, dz, params, t0, t1, tol, max_steps)
-        else:  # 2, monotone (march() accepts only the codes in MARCHERS)
-            t, gx, gy, gz, evals = _monotone(
-                surface, ox, oy, oz, dx, dy, dz, params, t0, t1, min_step, max_step, max_steps
-            )
-        t_out[i] = t
-        grad_out[i, 0] = gx
-        grad_out[i, 1] = gy
-        grad_out[i, 2] = gz
-        evals_out[i] = evals
+        ox, oy, oz, dx, dy, dz, t0, t1 = _segment(origins, directions, starts, ends, box, settings[4], i)
+        hit = (math.inf, math.nan, math.nan, math.nan, 0)
+        if t0 <= t1:
+            hit = _robust(surface, ox, oy, oz, dx, dy, dz, params, t0, t1, min_step, max_step, tol, max_steps)
+        _store(t_out, grad_out, evals_out, i, hit)
+
+
+def _march_newton(surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out):
+    tol, max_steps = settings[2], int(settings[3])
+    for i in prange(origins.shape[0]):
+        ox, oy, oz, dx, dy, dz, t0, t1 = _segment(origins, directions, starts, ends, box, settings[4], i)
+        hit = (math.inf, math.nan, math.nan, math.nan, 0)
+        if t0 <= t1:
+            hit = _newton(surface, ox, oy, oz, dx, dy, dz, params, t0, t1, tol, max_steps)
+        _store(t_out, grad_out, evals_out, i, hit)
+
+
+def _march_monotone(surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out):
+    min_step, max_step, max_steps = settings[0], settings[1], int(settings[3])
+    for i in prange(origins.shape[0]):
+        ox, oy, oz, dx, dy, dz, t0, t1 = _segment(origins, directions, starts, ends, box, settings[4], i)
+        hit = (math.inf, math.nan, math.nan, math.nan, 0)
+        if t0 <= t1:
+            hit = _monotone(surface, ox, oy, oz, dx, dy, dz, params, t0, t1, min_step, max_step, max_steps)
+        _store(t_out, grad_out, evals_out, i, hit)
 
 
 def _signature():
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
-    return types.void(
-        surface_type, types.int64, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1]
-    )
+    return types.void(surface_type, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1])
 
 
-ENTRY = Entry("robust marcher", _march_rays, _signature, estimate_s=8.0)
+ENTRIES = {
+    "robust": Entry("robust marcher", _march_robust, _signature, estimate_s=5.0),
+    "newton": Entry("newton marcher", _march_newton, _signature, estimate_s=2.0),
+    "monotone": Entry("monotone marcher", _march_monotone, _signature, estimate_s=2.0),
+}
+ENTRY = ENTRIES["robust"]  # the default method's, which the polynomial solver's fallback uses too
+MARCHERS = tuple(ENTRIES)  # the methods marched here
 
 
-def load() -> Callable:
-    """The parallel entry point, compiled (or loaded from numba's cache) on first use."""
-    return ENTRY.load()
+def load(method: str = "robust") -> Callable:
+    """The parallel entry point for `method`, compiled (or loaded from numba's cache) on first use."""
+    return ENTRIES[method].load()
 
 
 def march(
@@ -290,7 +314,7 @@ def march(
     """
     if method not in MARCHERS:
         raise ValueError(f"{method!r} is not marched here (one of {', '.join(MARCHERS)})")
-    entry = load()
+    entry = load(method)
     rays = RayBatch(origins, directions)
     n = rays.n
     t, grad, evals = rays.empty(), rays.empty(3), rays.empty(dtype=np.int64)
@@ -303,5 +327,5 @@ def march(
         starts, ends = (np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in span)
     o, d = rays.origins, rays.directions
     for c in rays.chunks(progress):
-        entry(surface, MARCHERS[method], o[c], d[c], starts[c], ends[c], box, p, s, t[c], grad[c], evals[c])
+        entry(surface, o[c], d[c], starts[c], ends[c], box, p, s, t[c], grad[c], evals[c])
     return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals))
