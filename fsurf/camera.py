@@ -16,6 +16,7 @@ d = (H/2) / tan(fov/2) between the image plane and the eye.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -83,6 +84,97 @@ class Orbit:
 
 
 Camera = Pinhole | Orbit
+
+# The default camera, for a box of half-side 5 centred on the origin; other boxes scale it (`box_frame`).
+DEFAULT_OFFSET = (12.0, 9.0, 15.0)  # the eye, from the box's centre
+DEFAULT_HALF_SIDE = 5.0
+FIT_FILL = 0.9  # a fitted camera leaves this share of the image's height and width to the surface
+
+
+def box_frame(bounds) -> tuple[tuple[float, float, float], float]:
+    """(centre, scale) of a box: the default camera stands at centre + DEFAULT_OFFSET × scale.
+
+    scale is half the box's largest side over DEFAULT_HALF_SIDE, so the
+    default bounds -5:5 give the camera at (12, 9, 15); unbounded scenes
+    (None) keep that camera.
+    """
+    if bounds is None:
+        return (0.0, 0.0, 0.0), 1.0
+    centre = tuple(0.5 * (lo + hi) for lo, hi in bounds)
+    return centre, max(0.5 * (hi - lo) for lo, hi in bounds) / DEFAULT_HALF_SIDE
+
+
+def default_eye(bounds) -> tuple[float, float, float]:
+    centre, scale = box_frame(bounds)
+    return tuple(c + o * scale for c, o in zip(centre, DEFAULT_OFFSET, strict=True))
+
+
+def default_distance(bounds) -> float:
+    """The default eye's distance from the box's centre: an orbit camera's default distance."""
+    return math.hypot(*DEFAULT_OFFSET) * box_frame(bounds)[1]
+
+
+def follow_box(camera: Camera, bounds, auto) -> Camera:
+    """The camera with the parts named in `auto` (eye, look_at, distance) placed for the box `bounds`."""
+    changes = {}
+    if "look_at" in auto:
+        changes["look_at"] = box_frame(bounds)[0]
+    if "eye" in auto and isinstance(camera, Pinhole):
+        changes["eye"] = default_eye(bounds)
+    if "distance" in auto and isinstance(camera, Orbit):
+        changes["distance"] = default_distance(bounds)
+    return dataclasses.replace(camera, **changes)
+
+
+def orbit_through(eye, look_at, fov: float) -> Orbit:
+    """The orbit camera whose eye is `eye`: θ, φ and the distance that R_y(θ)·R_x(φ)·(0, 0, d) reaches it by.
+
+    That rotation takes (0, 0, d) to d·(sin θ cos φ, −sin φ, cos θ cos φ).
+    """
+    offset = np.asarray(eye, dtype=np.float64) - np.asarray(look_at, dtype=np.float64)
+    distance = float(np.linalg.norm(offset))
+    if not distance > 0:
+        return Orbit(look_at=tuple(look_at), fov=fov)
+    u = offset / distance
+    phi = -math.degrees(math.asin(max(-1.0, min(1.0, u[1]))))
+    theta = math.degrees(math.atan2(u[0], u[2])) if math.hypot(u[0], u[2]) > 1e-12 else 0.0
+    return Orbit(theta=theta, phi=phi, distance=distance, look_at=tuple(look_at), fov=fov)
+
+
+def fit(camera: Camera, points: np.ndarray, width: int, height: int, fill: float = FIT_FILL) -> Camera:
+    """The camera moved along its own view direction, and its look-at point moved, so that `points` (N, 3)
+    fill `fill` of the image: the least distance at which every point lies inside the frame.
+
+    The view direction, up and fov are kept. A point at (r, u, f) from the
+    look-at point (along right, up and forward) is inside the frame of an eye
+    at distance D when |r| ≤ (D + f)·tan(α_h) and |u| ≤ (D + f)·tan(α_v), so D
+    is the largest of |r|/tan α_h − f and |u|/tan α_v − f. The look-at point is
+    first moved to the middle of the points' extent across the view.
+    """
+    _, right, up, forward = camera.basis()
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tan_v = fill * math.tan(math.radians(camera.fov) / 2)
+    tan_h = tan_v * width / height
+
+    def placed(centre):
+        """The least distance from `centre` that frames every point, and the points across the view there."""
+        rel = points - centre
+        r, u, f = rel @ right, rel @ up, rel @ forward
+        distance = max(float(np.max(np.abs(r) / tan_h - f)), float(np.max(np.abs(u) / tan_v - f)))
+        distance = max(distance, float(np.max(-f)) + 1e-9 * (1.0 + float(np.abs(rel).max())))  # all in front
+        return distance, r / (distance + f), u / (distance + f)
+
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    for _ in range(2):  # move the look-at point to the middle of what the image shows, twice (perspective)
+        distance, x, y = placed(centre)
+        centre = centre + distance * (0.5 * (x.max() + x.min()) * right + 0.5 * (y.max() + y.min()) * up)
+    distance = placed(centre)[0]
+    look_at = tuple(float(v) for v in centre)
+    if isinstance(camera, Orbit):
+        return Orbit(camera.theta, camera.phi, distance, look_at, camera.fov)
+    return Pinhole(tuple(float(v) for v in centre - distance * forward), look_at, camera.up, camera.fov)
+
+
 FOV_RANGE = (0.0, 180.0)  # degrees, both ends excluded
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fsurf.camera import Camera, Orbit, Pinhole, fov_problem
+from fsurf.camera import Camera, Orbit, Pinhole, follow_box, fov_problem, orbit_through
 from fsurf.errors import FsurfError
 from fsurf.fourier.spec import Fourier
 from fsurf.lang.parse import parse
@@ -36,6 +36,11 @@ REACH = 10.0  # an unbounded march goes this many scene sizes from the eye
 MAX_PIXELS = 1 << 28  # about 16384², what fits comfortably in memory
 
 
+# The camera's parts that follow the bounds until a statement sets them: the default camera stands at
+# the box's centre + (12, 9, 15) × (half the box's largest side) / 5, looking at the centre (fsurf.camera).
+AUTO_CAMERA = frozenset({"eye", "look_at", "distance"})
+
+
 @dataclass(frozen=True)
 class Scene:
     env: Env = field(default_factory=Env)
@@ -50,6 +55,9 @@ class Scene:
     back: tuple[float, float, float] = BACK
     background: tuple[float, float, float] | None = None
     settings: dict = field(default_factory=dict)  # world-unit overrides: tol, min_step, ...
+    view: str = "shaded"  # what the image shows: the shaded surface, or evaluations per pixel ("evals")
+    fit: bool = False  # `view fit`: the camera's look-at point and distance are chosen to frame the surface
+    auto: frozenset = AUTO_CAMERA  # the camera's parts no statement has set: they follow the box
 
     def apply(self, statement) -> Scene:
         """The scene after one statement, applied in order as a script runs."""
@@ -74,25 +82,38 @@ class Scene:
             width, height = value
             return dataclasses.replace(self, width=int(width), height=int(height))
         if name == "bounds":
-            return dataclasses.replace(
-                self, bounds=None if value is None else tuple(tuple(map(float, b)) for b in value)
-            )
+            bounds = None if value is None else tuple(tuple(map(float, b)) for b in value)
+            return dataclasses.replace(self, bounds=bounds, camera=follow_box(cam, bounds, self.auto))
         if name in ("eye", "up"):
-            base = (
-                cam
-                if isinstance(cam, Pinhole)
-                else Pinhole(eye=tuple(cam.basis()[0]), look_at=cam.look_at, fov=cam.fov)
-            )
-            return dataclasses.replace(self, camera=dataclasses.replace(base, **{name: tuple(map(float, value))}))
+            if isinstance(cam, Pinhole):
+                base, auto = cam, self.auto - ({"eye"} if name == "eye" else set())
+            else:  # the orbit's eye, where it stands
+                base, auto = Pinhole(eye=tuple(cam.basis()[0]), look_at=cam.look_at, fov=cam.fov), self.auto - {"eye"}
+            changes = {name: tuple(map(float, value))}
+            if "eye" not in auto and "look_at" in auto:  # a given eye looks at the origin unless told otherwise
+                changes["look_at"], auto = Pinhole().look_at, auto - {"look_at"}
+            camera = dataclasses.replace(base, **changes)
+            return dataclasses.replace(self, camera=camera, auto=auto - {"distance"}, fit=self.fit and name == "up")
         if name in ("look_at", "lookat"):
-            return dataclasses.replace(self, camera=dataclasses.replace(cam, look_at=tuple(map(float, value))))
+            camera = dataclasses.replace(cam, look_at=tuple(map(float, value)))
+            return dataclasses.replace(self, camera=camera, auto=self.auto - {"look_at"}, fit=False)
         if name == "fov":
             return dataclasses.replace(self, camera=dataclasses.replace(cam, fov=float(value)))
         if name == "orbit":
-            base = cam if isinstance(cam, Orbit) else Orbit(look_at=cam.look_at, fov=cam.fov)
-            return dataclasses.replace(
-                self, camera=dataclasses.replace(base, **{k: float(v) for k, v in value.items()})
-            )
+            auto = self.auto
+            if not isinstance(cam, Orbit):  # the orbit starts from the eye's own direction and distance
+                cam = orbit_through(cam.eye, cam.look_at, cam.fov)
+                auto = (auto - {"eye"}) | ({"distance"} if "eye" in auto else set())
+            if "distance" in value and "look_at" in auto:  # a given distance is from the origin, as an eye's
+                cam, auto = dataclasses.replace(cam, look_at=Pinhole().look_at), auto - {"look_at"}
+            if "distance" in value:
+                auto = auto - {"distance"}
+            camera = dataclasses.replace(cam, **{k: float(v) for k, v in value.items()})
+            return dataclasses.replace(self, camera=camera, auto=auto, fit=self.fit and "distance" not in value)
+        if name == "view":
+            if value == "fit":
+                return dataclasses.replace(self, fit=True)
+            return dataclasses.replace(self, view=value)
         if name == "method":
             return dataclasses.replace(self, method=value)
         if name in ("front", "back", "background"):
@@ -113,6 +134,8 @@ class Scene:
             raise FsurfError(f"unknown method '{self.method}' (one of {', '.join(METHODS)})")
         if not 1 <= self.aa <= 8:
             raise FsurfError(f"aa must be a whole number from 1 to 8, got {self.aa}")
+        if self.fit and self.bounds is None:
+            raise FsurfError("view fit frames the surface inside the bounds: give bounds (e.g. bounds -5:5)")
         if self.bounds is not None:
             for axis, (lo, hi) in zip("xyz", self.bounds, strict=True):
                 if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
@@ -168,6 +191,10 @@ class Scene:
             lines.append(f"aa {self.aa}")
         if self.settings:
             lines.append("set " + ", ".join(f"{k}={v:g}" for k, v in self.settings.items()))
+        if self.view != "shaded":
+            lines.append(f"view {self.view}")
+        if self.fit:
+            lines.append("view fit")
         return "\n".join(lines)
 
 
@@ -193,6 +220,10 @@ def override(scene: Scene, *, bounds=UNSET, background=UNSET, settings=None, **v
         scene = scene.set("bounds", normalise_bounds(bounds))
     if background is not UNSET:
         scene = scene.set("background", background)
+    placing = [name for name in ("eye", "up") if values.get(name) is not None]
+    orbiting = [name for name in ORBIT_KEYS if values.get(name) is not None]
+    if placing and orbiting:
+        raise FsurfError(f"{placing[0]} and {orbiting[0]} both place the camera (an eye, or an orbit): give one")
     for name in ("eye", "up", "look_at", "fov", "method", "aa", "front", "back"):
         if values.get(name) is not None:
             scene = scene.set(name, values[name])
