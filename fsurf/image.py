@@ -8,12 +8,14 @@ other stage needs to know them:
 
 - 8- and 16-bit files (PNG, TIFF, JPEG) hold sRGB-encoded colour with
   straight (unassociated) alpha; JPEG has no alpha and is composited over
-  black. We un-premultiply, encode and quantise here, then tell OpenImageIO
+  white (a scene with a background colour is opaque already, so it keeps
+  it). We un-premultiply, encode and quantise here, then tell OpenImageIO
   the data is already unassociated ("oiio:UnassociatedAlpha" = 1) so it does
   not divide by alpha a second time.
 - EXR holds float32 linear premultiplied RGBA as given, plus Z (depth, inf
   kept where no hit), N.x N.y N.z and P.x P.y P.z (0 where no hit; alpha says
-  which pixels were hit), zip-compressed.
+  which pixels were hit) and `evals` (point evaluations per pixel, the
+  marcher's work), zip-compressed.
 
 `read` undoes `write`: it returns linear, premultiplied float32 pixels for
 every format. Writes are whole or nothing: OpenImageIO encodes into memory
@@ -98,12 +100,12 @@ class Comparison:
 # --- writing ----------------------------------------------------------------
 
 
-def write(path, rgba, *, depth=None, normal=None, position=None, metadata=None) -> None:
+def write(path, rgba, *, depth=None, normal=None, position=None, evals=None, metadata=None) -> None:
     """Write a render to `path`, whole or not at all; the format is its extension.
 
-    `rgba` is (H, W, 4) linear colour with premultiplied alpha. `depth` (H, W),
-    `normal` and `position` (H, W, 3) go into an EXR as Z, N.*, P.* channels
-    and are ignored by the other formats. `metadata` (str → str/int/float)
+    `rgba` is (H, W, 4) linear colour with premultiplied alpha. `depth` and
+    `evals` (H, W), `normal` and `position` (H, W, 3) go into an EXR as Z,
+    evals, N.*, P.* channels and are ignored by the other formats. `metadata` (str → str/int/float)
     becomes image attributes; PNG, TIFF and JPEG store text only, so numbers
     are written as their str() (and TIFF and JPEG keep only standard names
     such as Software and ImageDescription). Raises FsurfError for an unknown
@@ -112,7 +114,7 @@ def write(path, rgba, *, depth=None, normal=None, position=None, metadata=None) 
     """
     path = os.fspath(path)
     fmt = format_of(path)
-    pixels, channels = file_pixels(fmt, rgba, depth, normal, position)
+    pixels, channels = file_pixels(fmt, rgba, depth, normal, position, evals)
     attrs = _attributes(fmt, metadata)
     check_folder(path)
     # OpenImageIO encodes into memory and Python does the disk I/O: libpng
@@ -126,17 +128,17 @@ def write(path, rgba, *, depth=None, normal=None, position=None, metadata=None) 
         _write_atomic(path, scratch)
 
 
-def file_pixels(fmt: str, rgba, depth=None, normal=None, position=None) -> tuple[np.ndarray, list[str]]:
+def file_pixels(fmt: str, rgba, depth=None, normal=None, position=None, evals=None) -> tuple[np.ndarray, list[str]]:
     """A render's arrays as the pixels and channel names a file of format `fmt` stores.
 
-    EXR: float32 linear premultiplied RGBA plus the Z, N.*, P.* given;
+    EXR: float32 linear premultiplied RGBA plus the Z, evals, N.*, P.* given;
     others: sRGB with straight alpha, quantised (see the module docstring).
     """
     rgba = np.asarray(rgba, dtype=np.float32)
     if rgba.ndim != 3 or rgba.shape[2] != 4:
         raise ValueError(f"rgba must be (H, W, 4), not {rgba.shape}")
     if fmt == "openexr":
-        return _exr_pixels(rgba, depth, normal, position)
+        return _exr_pixels(rgba, depth, normal, position, evals)
     return _display_pixels(rgba, fmt)
 
 
@@ -220,13 +222,13 @@ def format_of(path: str) -> str:
     return _FORMATS[ext.lower()]
 
 
-def _exr_pixels(rgba, depth, normal, position):
+def _exr_pixels(rgba, depth, normal, position, evals=None):
     h, w = rgba.shape[:2]
     planes, channels = [rgba], ["R", "G", "B", "A"]
-    if depth is not None:
-        z = np.asarray(depth, dtype=np.float32)
-        planes.append(_shaped(z, (h, w), "depth")[..., None])
-        channels.append("Z")
+    for name, arr in (("Z", depth), ("evals", evals)):
+        if arr is not None:
+            planes.append(_shaped(np.asarray(arr, dtype=np.float32), (h, w), name)[..., None])
+            channels.append(name)
     for name, arr in (("N", normal), ("P", position)):
         if arr is not None:
             a = _shaped(np.asarray(arr, dtype=np.float32), (h, w, 3), name)
@@ -244,8 +246,8 @@ def _shaped(a, shape, name):
 def _display_pixels(rgba, fmt):
     """Premultiplied linear → straight sRGB, quantised (8-bit, or 16 for TIFF)."""
     alpha = np.clip(rgba[..., 3:], 0.0, 1.0)
-    if fmt == "jpeg":  # over black: premultiplied colour already is that
-        colour, alpha = rgba[..., :3], None
+    if fmt == "jpeg":  # no alpha: over white (premultiplied colour plus white where it is not covered)
+        colour, alpha = rgba[..., :3] + (np.float32(1) - alpha), None
     else:
         safe = np.where(alpha > 0, alpha, np.float32(1))
         colour = np.where(alpha > 0, rgba[..., :3] / safe, np.float32(0))

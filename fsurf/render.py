@@ -9,6 +9,7 @@ runs many renders; below it, each stage knows nothing of the others.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import time
@@ -26,7 +27,7 @@ from fsurf.lang.statements import Env
 from fsurf.march.marcher import choose
 from fsurf.scene import UNSET, Scene, override, scene_from_text
 from fsurf.shade import ENTRY as shade_entry
-from fsurf.shade import edge_pixels, shade
+from fsurf.shade import edge_pixels, heat, shade
 from fsurf.version import __version__
 
 
@@ -37,9 +38,11 @@ class Render:
     depth: distance from the eye along the unit ray to the first hit, inf for
     none; position and normal (∇F/|∇F|): NaN where nothing was hit; rgba:
     float32 linear colour with premultiplied alpha, alpha 0 where nothing was
-    hit; origins and directions: the rays used; stats: evaluations per ray,
-    timings and what the kernel cache did. `position` is computed when first
-    read: only EXR files and callers use it, and it is (H, W, 3) doubles.
+    hit (with `view evals`, the evaluations per pixel as a heat map); origins
+    and directions: the rays used; evals: point evaluations per pixel; stats:
+    evaluations per ray, timings and what the kernel cache did. `position` is
+    computed when first read: only EXR files and callers use it, and it is
+    (H, W, 3) doubles. Shown in a notebook, a Render is its image.
     """
 
     depth: np.ndarray
@@ -50,6 +53,8 @@ class Render:
     stats: dict
     scene: Scene
     kernel: Kernel
+    evals: np.ndarray | None = None  # (H, W) point evaluations per pixel, over all its samples
+    camera: object | None = None  # the camera the rays came from: the scene's, or where `view fit` placed it
 
     @property
     def hit(self) -> np.ndarray:
@@ -67,23 +72,38 @@ class Render:
         s = self.scene
         settings = {"size": f"{s.width}x{s.height}", "method": s.method, "aa": s.aa, "bounds": s.bounds}
         settings.update(s.march_settings().__dict__)
-        return {
+        out = {
             "fsurf:equation": s.equation.text,
             "fsurf:surface": str(self.kernel.expr) + " = 0",
-            "fsurf:camera": s.camera.describe(),
+            "fsurf:camera": (self.camera or s.camera).describe(),
             "fsurf:settings": json.dumps(settings),
             "fsurf:version": __version__,
             "Software": f"fsurf {__version__}",
             "ImageDescription": s.equation.text,
         }
+        if s.view == "evals":
+            out["fsurf:view"] = f"evals: evaluations per pixel, 0 to {self.stats['evals_per_ray_max']}"
+        return out
 
     def save(self, path) -> None:
-        """Write the image; the format follows the extension (.exr adds Z, N and P channels)."""
+        """Write the image; the format follows the extension (.exr adds Z, evals, N and P channels)."""
         from fsurf import image
 
         image.write(
-            path, self.rgba, depth=self.depth, normal=self.normal, position=self.position, metadata=self.metadata()
+            path,
+            self.rgba,
+            depth=self.depth,
+            normal=self.normal,
+            position=self.position,
+            evals=self.evals,
+            metadata=self.metadata(),
         )
+
+    def _repr_png_(self) -> bytes:
+        """The image as PNG bytes: what Jupyter shows for a Render that ends a cell."""
+        from fsurf import image
+
+        return image.encode(self.rgba, ".png")
 
 
 def render(
@@ -155,13 +175,8 @@ def render_scene(
             raise FsurfError(f"the window {window} is not inside the {scene.width}x{scene.height} image")
         window = (x0, y0, x1, y1)
     t0 = time.perf_counter()
-    equation = scene.equation
-    expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
-    kernel = compile_surface(expr, equation.parameters, equation.text)
-    t_marcher = time.perf_counter()
-    marcher = choose(scene, expr, kernel)
-    prepare([*marcher.entries, shade_entry])  # compiled once per machine (and said so), then loaded from numba's cache
-    marcher_s = time.perf_counter() - t_marcher
+    given = scene
+    scene, kernel, marcher, marcher_s = compiled(scene)  # `view fit` placed the camera of the scene it returns
     compile_s = time.perf_counter() - t0
 
     basis = scene.camera.basis()
@@ -224,6 +239,8 @@ def render_scene(
             per_ray[selected] += sub_evals
             rays_marched += sub_t.size
         rgba[selected] = colour_sum / len(passes)
+    if scene.view == "evals":  # the marcher's work instead of the surface: black (none) to yellow (the most)
+        rgba = heat(per_ray, per_ray.max(), background=scene.background)
     shade_s = time.perf_counter() - t2
 
     in_box = evals > 0
@@ -257,7 +274,60 @@ def render_scene(
     if marcher.interval is not None:
         proven = np.concatenate([c.ravel() for c in certified_hits])
         stats["certified_fraction"] = float(proven.mean()) if proven.size else 1.0
-    return Render(depth, normal, rgba, origins, dirs, stats, scene, kernel)
+    if given.fit:
+        stats["fitted_camera"] = scene.camera.describe()
+    return Render(depth, normal, rgba, origins, dirs, stats, given, kernel, evals=per_ray, camera=scene.camera)
+
+
+def compiled(scene: Scene):
+    """(scene, kernel, marcher, seconds loading the marcher): what rendering `scene` needs, loaded or compiled.
+
+    The kernel comes from memory, the disk cache or sympy and numba; the
+    marcher's compiled entry points and the shader are compiled once per
+    machine (and a first compile says so), then loaded from numba's cache.
+    With `view fit` the returned scene's camera frames the surface.
+    """
+    equation = scene.equation
+    expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
+    kernel = compile_surface(expr, equation.parameters, equation.text)
+    if scene.fit:
+        scene = dataclasses.replace(scene, camera=fitted_camera(scene, expr, kernel), fit=False)
+    start = time.perf_counter()
+    marcher = choose(scene, expr, kernel)
+    prepare([*marcher.entries, shade_entry])
+    return scene, kernel, marcher, time.perf_counter() - start
+
+
+def fitted_camera(scene: Scene, expr=None, kernel=None):
+    """Where `view fit` puts the scene's camera: its own direction, up and fov, at the look-at point and
+    distance that make the surface's part inside the bounds fill the image.
+
+    The surface is found as the small cells of the box that interval bounds
+    of F cannot prove empty (fsurf.march.cells); where F has no interval
+    bounds, as the hits of a quick 96x96 render from the camera as it stands.
+    """
+    from fsurf.march import cells, skip
+
+    if scene.bounds is None:
+        raise FsurfError("view fit frames the surface inside the bounds: give bounds (e.g. bounds -5:5)")
+    if kernel is None:
+        expr = resolve_boxes(scene.equation.expr, scene.bounds)
+        kernel = compile_surface(expr, scene.equation.parameters, scene.equation.text)
+    params = kernel.parameter_array(scene.env.parameters)
+    try:
+        interval = skip.value_kernel(expr, scene.equation.parameters, scene.equation.text)
+    except FsurfError:
+        interval = None
+    if interval is not None:
+        prepare([cells.ENTRY])
+        lo, hi = cells.surface_cells(interval, params, scene.bounds)
+        points = cells.corners(lo, hi)
+    else:
+        quick = render_scene(dataclasses.replace(scene, width=96, height=96, aa=1, fit=False, view="shaded"))
+        points = quick.position[quick.hit]
+    if not len(points):
+        raise FsurfError("view fit finds no surface inside the bounds")
+    return cameras.fit(scene.camera, points, scene.width, scene.height)
 
 
 def _grown_window(window, width: int, height: int, border: int):

@@ -158,3 +158,34 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
         for dx in range(3):
             out |= padded[dy : dy + h, dx : dx + w]
     return out
+
+
+# --- the evals view: work per pixel as a heat map --------------------------------------------
+
+# sRGB stops from no work to the most (dark to bright, like matplotlib's inferno): a pixel's colour
+# is interpolated between them in sRGB, so equal steps of work look like equal steps of colour
+HEAT_STOPS = ((0.0, 0.0, 0.02), (0.34, 0.06, 0.43), (0.74, 0.22, 0.33), (0.98, 0.56, 0.04), (0.99, 1.0, 0.64))
+
+
+def heat_srgb(fraction: np.ndarray) -> np.ndarray:
+    """(..., 3) sRGB colours of the heat map at `fraction` (0 … 1) of its scale."""
+    f = np.clip(np.asarray(fraction, dtype=np.float64), 0.0, 1.0)
+    at = np.linspace(0.0, 1.0, len(HEAT_STOPS))
+    stops = np.asarray(HEAT_STOPS)
+    return np.stack([np.interp(f, at, stops[:, c]) for c in range(3)], axis=-1)
+
+
+def heat(evals: np.ndarray, top: float, background=None) -> np.ndarray:
+    """(..., 4) linear premultiplied RGBA: evaluations per pixel from 0 to `top` as the heat map.
+
+    A pixel whose ray never entered the box (no evaluation) shows the
+    background (transparent unless one is set), so the box's outline stays visible.
+    """
+    evals = np.asarray(evals, dtype=np.float64)
+    rgba = np.zeros(evals.shape + (4,), dtype=np.float32)
+    if background is not None:
+        rgba[..., :3], rgba[..., 3] = srgb_to_linear(background), 1.0
+    worked = evals > 0
+    rgba[worked, :3] = srgb_to_linear(heat_srgb(evals[worked] / max(top, 1.0)))
+    rgba[worked, 3] = 1.0
+    return rgba

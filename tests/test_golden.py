@@ -49,7 +49,10 @@ def test_golden_image(name, update_golden):
         shutil.copyfile(new, golden)
         pytest.skip(f"wrote {golden.relative_to(ROOT)}")
     assert golden.exists(), f"no golden image {golden.relative_to(ROOT)}: run pytest --update-golden"
-    result = image.compare(new, golden, failthresh=FAIL_THRESHOLD)
+    rendered, kept = image.read(new), image.read(golden)
+    # the golden's own channels, by name: a channel added since (EXR's evals, the marcher's work) is not compared
+    pixels = rendered.pixels[..., [rendered.channels.index(c) for c in kept.channels]]
+    result = image.compare(pixels, kept.pixels, failthresh=FAIL_THRESHOLD)
     if result.fail_fraction > allowed:
         diff = OUTPUT / f"{name}.diff.png"
         image.write_difference(diff, new, golden)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fsurf import image
-from fsurf.colour import srgb_encode
+from fsurf.colour import srgb_decode, srgb_encode
 from fsurf.errors import FsurfError
 
 CHANNELS_ALL = ["R", "G", "B", "A", "Z", "N.x", "N.y", "N.z", "P.x", "P.y", "P.z"]
@@ -176,15 +176,35 @@ def test_tiff_is_16_bit_srgb_straight_alpha(tmp_path):
     assert got.metadata["Software"] == "fsurf"
 
 
-def test_jpeg_is_over_black_without_alpha(tmp_path):
+def test_jpeg_is_over_white_without_alpha(tmp_path):
     rgba = np.zeros((16, 16, 4), np.float32)
-    rgba[:, :8] = [0.25, 0.1, 0.05, 0.5]  # half-covered: over black is (0.25, 0.1, 0.05)
+    rgba[:, :8] = [0.25, 0.1, 0.05, 0.5]  # half-covered: over white is (0.75, 0.6, 0.55)
     path = tmp_path / "out.jpeg"
     image.write(path, rgba)
     got = image.read(path)
     assert got.channels == ["R", "G", "B"]
-    np.testing.assert_allclose(got.pixels[4, 2], [0.25, 0.1, 0.05], atol=0.01)
-    np.testing.assert_allclose(got.pixels[4, 13], [0, 0, 0], atol=0.01)
+    np.testing.assert_allclose(got.pixels[4, 2], [0.75, 0.6, 0.55], atol=0.02)  # JPEG is lossy
+    np.testing.assert_allclose(got.pixels[4, 13], [1, 1, 1], atol=0.01)
+
+
+def test_jpeg_of_a_scene_with_a_background_keeps_it(tmp_path):
+    import fsurf
+
+    r = fsurf.render("x^2 + y^2 + z^2 = 1", width=24, height=24, bounds=(-2, 2), background=(0.1, 0.2, 0.3))
+    r.save(tmp_path / "bg.jpg")
+    corner = image.read(tmp_path / "bg.jpg").pixels[0, 0]
+    np.testing.assert_allclose(corner, srgb_decode(np.array([0.1, 0.2, 0.3])), atol=0.01)
+
+
+def test_exr_carries_evaluations_per_pixel(tmp_path):
+    import fsurf
+
+    r = fsurf.render("x^2 + y^2 + z^2 = 1", width=24, height=20, bounds=(-2, 2), settings={"polynomial": 0})
+    r.save(tmp_path / "e.exr")
+    got = image.read(tmp_path / "e.exr")
+    assert "evals" in got.channels
+    np.testing.assert_array_equal(got.pixels[..., got.channels.index("evals")], r.evals)
+    assert r.evals.shape == (20, 24) and r.evals.max() > 0 and (r.evals[0, 0] == 0)  # the corner misses the box
 
 
 # --- errors and atomicity ---------------------------------------------------

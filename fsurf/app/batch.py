@@ -73,6 +73,7 @@ class Result:
     depth: np.ndarray | None = None
     normal: np.ndarray | None = None
     position: np.ndarray | None = None
+    evals: np.ndarray | None = None  # point evaluations per pixel
     metadata: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
 
@@ -87,7 +88,7 @@ def render_task(task: Task, progress: Callable[[float], None] | None = None) -> 
 
 
 def _result(r, aovs: bool) -> Result:
-    extra = dict(depth=r.depth, normal=r.normal, position=r.position) if aovs else {}
+    extra = dict(depth=r.depth, normal=r.normal, position=r.position, evals=r.evals) if aovs else {}
     return Result(rgba=r.rgba, metadata=r.metadata(), stats=r.stats, **extra)
 
 
@@ -160,6 +161,7 @@ def _render_in_worker(task: Task) -> Result:
 
 
 def _run_processes(tasks: list[Task], workers: int) -> Iterator[tuple[Task, Result]]:
+    _prepare(tasks[0])
     context = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
     pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_init)
     finished = False
@@ -191,6 +193,21 @@ def _run_processes(tasks: list[Task], workers: int) -> Iterator[tuple[Task, Resu
             pool.shutdown(wait=True)
         else:  # Ctrl-C, an error, or the caller stopped: do not wait for renders nobody will take
             _terminate(pool)
+
+
+def _prepare(task: Task) -> None:
+    """Load what the first task needs here, compiling it once if the cache lacks it: the workers then load it.
+
+    On a machine's first render every worker would otherwise compile the same
+    marchers at the same time, each taking the seconds one compile takes
+    alone times the number of workers.
+    """
+    from fsurf.render import compiled
+    from fsurf.scene import scene_from_text
+
+    scene = scene_from_text(task.text, source=task.source)
+    scene.check()  # a user error shows here, before any worker starts
+    compiled(scene)
 
 
 def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:

@@ -79,7 +79,9 @@ def _assemble(results, rows: image.RowWriter, fmt: str, width: int, tile: int) -
     all_stats = []
     for task, result in results:
         x0, y0, x1, y1 = task.window
-        pixels, channels = image.file_pixels(fmt, result.rgba, result.depth, result.normal, result.position)
+        pixels, channels = image.file_pixels(
+            fmt, result.rgba, result.depth, result.normal, result.position, result.evals
+        )
         band = y0 // tile
         if band not in bands:
             bands[band] = np.empty((y1 - y0, width, pixels.shape[2]), pixels.dtype)

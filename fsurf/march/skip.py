@@ -223,6 +223,11 @@ def interval_kernel(scene, expr, parameters: tuple[str, ...]):
     return interval
 
 
+def value_kernel(expr, parameters: tuple[str, ...], equation: str = ""):
+    """The interval kernel of F alone (compiled, or loaded from the disk cache); FsurfError where F has no bounds."""
+    return _value_kernel(expr, tuple(parameters), equation)
+
+
 @functools.lru_cache(maxsize=64)
 def _value_kernel(expr, parameters: tuple[str, ...], equation: str):
     """The interval kernel of F alone; remembered, as generating its source takes sympy a while."""
