@@ -17,7 +17,9 @@ dispatch and leaves every finished frame whole.
 Interpolation (grammar/fsurf.lark documents it): t = k/(N-1) so the first
 frame shows the start and the last the end, except that a sweep of theta or
 phi over whole turns is a loop, t = k/N, so its last frame does not repeat
-the first. An ease maps t to s(t) before START + (END - START)·s.
+the first. An ease maps t to s(t) before START + (END - START)·s. When the
+camera is an eye rather than an orbit, theta and phi count from the eye's own
+direction, and the orbit keeps its distance (`eye_angles`).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import numpy as np
 
 from fsurf import image
 from fsurf.atomic import atomic_path, check_folder
+from fsurf.camera import orbit_through
 from fsurf.colour import srgb_encode
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
@@ -172,7 +175,8 @@ def make_plan(
             source=source,
         )
     data = _data_hashes(scene)
-    columns = {s.name: sweep_values(s, animate.frames) for s in animate.sweeps}
+    start = eye_angles(scene)  # an eye camera's sweeps of theta and phi turn it from where it stands
+    columns = {s.name: [start.get(s.name, 0.0) + v for v in sweep_values(s, animate.frames)] for s in animate.sweeps}
     out = []
     for k in range(animate.frames):
         values = {name: column[k] for name, column in columns.items()}
@@ -180,6 +184,21 @@ def make_plan(
         key = hashlib.sha256(f"{__version__}\n{data}\n{frame_text}".encode()).hexdigest()[:32]
         out.append(Frame(k, values, frame_text, key, frame_path(pattern, k)))
     return Plan(animate, base, source, tuple(out), pattern, scene.background)
+
+
+def eye_angles(scene) -> dict[str, float]:
+    """{"theta": θ, "phi": φ} of the orbit through the scene's eye, when its camera is an eye (not an orbit).
+
+    A sweep of theta or phi then counts from the eye's own direction (theta 0
+    is the view from the eye), and the orbit keeps the eye's distance, so a
+    turntable starts from the picture the script shows. An orbit camera's
+    sweeps set its angles as written.
+    """
+    camera = scene.camera
+    if hasattr(camera, "theta"):
+        return {}
+    orbit = orbit_through(camera.eye, camera.look_at, camera.fov)
+    return {"theta": orbit.theta, "phi": orbit.phi}
 
 
 def _data_hashes(scene) -> str:
@@ -308,6 +327,7 @@ def run(
             depth=result.depth,
             normal=result.normal,
             position=result.position,
+            evals=result.evals,
             metadata=metadata,
         )
         outcome.rendered.append(frame.index)

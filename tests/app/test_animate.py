@@ -118,8 +118,10 @@ def test_frame_k_equals_a_single_render_with_the_kth_values(tmp_path):
         ]
     )
     scene = scene_from_text(SPHERE)
+    start = animate.eye_angles(scene)["theta"]  # an eye camera turns from its own direction
     for k in range(4):
-        expected = fsurf.render(dataclasses.replace(scene, env=scene.env.with_parameter("a", k / 3)), theta=90.0 * k)
+        with_a = dataclasses.replace(scene, env=scene.env.with_parameter("a", k / 3))
+        expected = fsurf.render(with_a, theta=start + 90.0 * k)
         written = image.read(tmp_path / f"f_{k:04d}.exr")
         rgba = written.pixels[..., [written.channels.index(c) for c in "RGBA"]]
         depth = written.pixels[..., written.channels.index("Z")]
@@ -128,6 +130,16 @@ def test_frame_k_equals_a_single_render_with_the_kth_values(tmp_path):
         assert written.metadata["fsurf:frame"] == str(k)
     first, second = (image.read(tmp_path / f"f_{k:04d}.exr").pixels for k in (0, 1))
     assert not np.array_equal(first, second)  # the sweep shows
+
+
+@pytest.mark.parametrize("camera", ["", "eye 3, -2, 4\nlook_at 0.5, 0, 0\n"])
+def test_a_turntable_starts_from_the_eye(camera):
+    """Frame 0 of a theta sweep on an eye camera is the eye's own view: same place, same distance."""
+    text = SPHERE + camera + "animate theta from 0 to 360, phi from 0 to 10, frames 4\n"
+    scene = scene_from_text(text)
+    first = scene_from_text(animate.make_plan(text, "f_%04d.png").frames[0].text)
+    np.testing.assert_allclose(first.camera.basis()[0], scene.camera.basis()[0], atol=1e-9)
+    np.testing.assert_allclose(first.camera.look_at, scene.camera.look_at)
 
 
 def test_resume_renders_only_missing_or_changed_frames(tmp_path):
