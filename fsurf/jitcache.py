@@ -92,6 +92,22 @@ def compiled_modules():
         numba.config.CACHE_DIR = previous
 
 
+def cached_jit(**options):
+    """numba's njit with cache=True, caching in the compiled sources' folder whoever imports the module.
+
+    numba fixes a function's cache folder when it is decorated, so the
+    folder is set for the decoration itself, not by whoever imports it.
+    """
+
+    def decorate(function):
+        from numba import njit
+
+        with compiled_modules():
+            return njit(cache=True, **options)(function)
+
+    return decorate
+
+
 # --- entry points: compiled once per machine, loaded after -------------------------------
 
 ANNOUNCE_S = 1.0  # compiles expected to take longer than this are announced

@@ -15,20 +15,23 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
-from fsurf.fourier.spec import resolve_boxes
 from fsurf.jitcache import prepare
-from fsurf.kernels.surface import Kernel, compile_surface, generate_source
-from fsurf.lang.statements import Env
-from fsurf.march.marcher import choose
-from fsurf.scene import UNSET, Scene, override, scene_from_text
-from fsurf.shade import ENTRY as shade_entry
-from fsurf.shade import edge_pixels, heat, shade
 from fsurf.version import __version__
+
+if TYPE_CHECKING:
+    from fsurf.kernels.surface import Kernel
+    from fsurf.lang.statements import Env
+    from fsurf.scene import Scene
+
+# The stages (the parser and sympy, numba's kernels, the marchers, the shader) are imported by the
+# functions that use them, so that `import fsurf` costs NumPy alone and each render loads only what it needs.
+_UNSET = object()  # a keyword argument that was not given (None means something: unbounded, no background)
 
 
 @dataclass
@@ -111,7 +114,7 @@ def render(
     *,
     width: int | None = None,
     height: int | None = None,
-    bounds=UNSET,
+    bounds=_UNSET,
     eye=None,
     look_at=None,
     up=None,
@@ -123,7 +126,7 @@ def render(
     aa: int | None = None,
     front=None,
     back=None,
-    background=UNSET,
+    background=_UNSET,
     settings: dict | None = None,
     env: Env | None = None,
     progress: Callable[[float], None] | None = None,
@@ -136,13 +139,15 @@ def render(
     pairs for a box, None for unbounded. `theta`/`phi`/`distance` select the
     paper's orbit camera.
     """
+    from fsurf.scene import UNSET, Scene, override, scene_from_text
+
     start = time.perf_counter()
     scene = source if isinstance(source, Scene) else scene_from_text(source or "", env)
     scene = override(
         scene,
         width=width,
         height=height,
-        bounds=bounds,
+        bounds=UNSET if bounds is _UNSET else bounds,
         eye=eye,
         look_at=look_at,
         up=up,
@@ -154,7 +159,7 @@ def render(
         aa=aa,
         front=front,
         back=back,
-        background=background,
+        background=UNSET if background is _UNSET else background,
         settings=settings,
     )
     return render_scene(scene, progress=progress, parse_s=time.perf_counter() - start)
@@ -168,6 +173,8 @@ def render_scene(
     `window` (x0, y0, x1, y1) renders only that part of the image (a tile): its
     pixels equal the same pixels of the whole render.
     """
+    from fsurf.shade import edge_pixels, heat, shade
+
     scene.check()
     if window is not None:
         x0, y0, x1, y1 = (int(v) for v in window)
@@ -287,6 +294,11 @@ def compiled(scene: Scene):
     machine (and a first compile says so), then loaded from numba's cache.
     With `view fit` the returned scene's camera frames the surface.
     """
+    from fsurf import shade
+    from fsurf.fourier.spec import resolve_boxes
+    from fsurf.kernels.surface import compile_surface
+    from fsurf.march.marcher import choose
+
     equation = scene.equation
     expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
     kernel = compile_surface(expr, equation.parameters, equation.text)
@@ -294,7 +306,7 @@ def compiled(scene: Scene):
         scene = dataclasses.replace(scene, camera=fitted_camera(scene, expr, kernel), fit=False)
     start = time.perf_counter()
     marcher = choose(scene, expr, kernel)
-    prepare([*marcher.entries, shade_entry])
+    prepare([*marcher.entries, shade.ENTRY])
     return scene, kernel, marcher, time.perf_counter() - start
 
 
@@ -306,6 +318,8 @@ def fitted_camera(scene: Scene, expr=None, kernel=None):
     of F cannot prove empty (fsurf.march.cells); where F has no interval
     bounds, as the hits of a quick 96x96 render from the camera as it stands.
     """
+    from fsurf.fourier.spec import resolve_boxes
+    from fsurf.kernels.surface import compile_surface
     from fsurf.march import cells, skip
 
     if scene.bounds is None:
@@ -367,6 +381,8 @@ def _subpixel_offsets(aa: int) -> list[tuple[float, float]]:
 
 def kernel_source(scene: Scene) -> str:
     """The generated kernel source for the scene's equation (what --show-code and :code print)."""
+    from fsurf.kernels.surface import generate_source
+
     equation = scene.equation
     return generate_source(equation.expr, equation.parameters, equation.text)[0]
 

@@ -23,6 +23,8 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from fsurf.jitcache import cached_jit
+
 # A changed evaluator must never reuse a kernel compiled against the old one:
 # kernels that call it carry this hash in their source, which names their file.
 SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
@@ -297,7 +299,7 @@ def _spline(p, off, x, y, z):
     return f, fx * (gx * sx), fy * (gy * sy), fz * (gz * sz)
 
 
-@_jit(cache=True)
+@cached_jit(nogil=True, error_model="numpy", fastmath={"contract"})
 def evaluate_points(p, off, points, out):
     for n in range(points.shape[0]):
         f, fx, fy, fz = fourier_eval(p, off, points[n, 0], points[n, 1], points[n, 2])

@@ -26,12 +26,12 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from fsurf.fourier.evaluate import BOUND as _FOURIER_BOUND
 from fsurf.fourier.evaluate import fourier_eval
+from fsurf.jitcache import cached_jit
 
-_inline = njit(nogil=True, error_model="numpy", cache=True)  # LLVM inlines them into each kernel
+_inline = cached_jit(nogil=True, error_model="numpy")  # LLVM inlines them into each kernel
 TAU = 2.0 * math.pi
 # generated kernels inline these functions: a change here must not reuse a stale cached kernel
 SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
