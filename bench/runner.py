@@ -133,12 +133,27 @@ def _load() -> float | None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `fsurf bench` and `python -m bench`."""
-    parser.add_argument("--quick", action="store_true", help="small sizes and few sweeps (the smoke test)")
-    parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, from {','.join(PARTS)}")
-    parser.add_argument("--csv", metavar="FILE", help="every row of every table as CSV")
-    parser.add_argument("--plot", metavar="FILE.png", help="the Pareto plot (needs matplotlib)")
-    parser.add_argument("--results", metavar="FILE.md", help="write the tables as Markdown (a full run: RESULTS.md)")
-    parser.add_argument("--stress", action="store_true", help="the stress cases' costs and miss rates (alone)")
+    parser.add_argument(
+        "--quick", action="store_true", help="small sizes and few sweeps, the smoke test (default: off: a full run)"
+    )
+    parser.add_argument(
+        "--parts",
+        default=",".join(PARTS),
+        metavar="PART,...",
+        help=f"comma-separated, from {','.join(PARTS)} (default: all of them)",
+    )
+    parser.add_argument("--csv", metavar="FILE", help="every row of every table as CSV (default: none)")
+    parser.add_argument(
+        "--plot", metavar="FILE.png", help="the Pareto plot, needs matplotlib (default: bench/pareto.png on a full run)"
+    )
+    parser.add_argument(
+        "--results",
+        metavar="FILE.md",
+        help="write the tables as Markdown (default: bench/RESULTS.md on a full run, else none)",
+    )
+    parser.add_argument(
+        "--stress", action="store_true", help="the stress cases' costs and miss rates, alone (default: off)"
+    )
 
 
 def from_args(args) -> int:

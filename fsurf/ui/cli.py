@@ -20,12 +20,14 @@ begin with a minus sign (`--bounds -5:5`) work as typed.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 
 from fsurf.errors import FsurfError
 from fsurf.lang.words import ORBIT_KEYS
 from fsurf.ui.terminal import IMAGE_MODES
+from fsurf.version import __version__
 
 # option → the statement it becomes
 SCENE_OPTIONS = {
@@ -40,6 +42,7 @@ SCENE_OPTIONS = {
     "--front": "front",
     "--back": "back",
     "--background": "background",
+    "--view": "view",
 }
 ORBIT_OPTIONS = tuple(f"--{key}" for key in ORBIT_KEYS)
 VALUE_OPTIONS = {*SCENE_OPTIONS, *ORBIT_OPTIONS, "--set", "-o", "--output"}
@@ -64,56 +67,210 @@ def _join_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _hex(rgb) -> str:
+    return "#" + "".join(f"{int(255 * c + 0.5):02x}" for c in rgb)
+
+
+# Each scene option: (its form, what it does, its default). The defaults are the Scene's and the
+# camera's (tests/ui/test_cli.py holds them to it); they are written here so that --help needs no
+# sympy or numba.
+SCENE_HELP = {
+    "--size": ("WxH", "image size in pixels; one number for a square", "512x512"),
+    "--bounds": (
+        "lo:hi|x0:x1,y0:y1,z0:z1|none",
+        "the box the surface is drawn in and rays are clipped to; none for unbounded",
+        "-5:5",
+    ),
+    "--eye": (
+        "X,Y,Z",
+        "where the camera stands",
+        "the box's centre + (12,9,15) x (half the box's largest side)/5, so 12,9,15 for -5:5",
+    ),
+    "--look-at": ("X,Y,Z", "the point the camera looks at", "the box's centre, 0,0,0 for -5:5"),
+    "--up": ("X,Y,Z", "which way is up in the image", "0,1,0"),
+    "--fov": ("DEGREES", "vertical field of view", "40"),
+    "--method": (
+        "robust|certified|monotone|newton",
+        "the root finder: robust; certified (interval-proven, never misses); the paper's monotone and newton",
+        "robust",
+    ),
+    "--aa": ("N", "N x N supersampling, where neighbouring pixels differ", "1, none"),
+    "--front": ("COLOUR", 'the side where F > 0: a name, "#rrggbb" or r,g,b', _hex((0.95, 0.70, 0.25))),
+    "--back": ("COLOUR", "the side where F < 0", _hex((0.30, 0.55, 0.95))),
+    "--background": (
+        "COLOUR|none",
+        "behind the surface",
+        "none: transparent; white in .jpg and other formats without alpha",
+    ),
+    "--view": ("shaded|evals", "evals: evaluations per pixel as a heat map (its scale is printed)", "shaded"),
+}
+ORBIT_HELP = {
+    "--theta": ("DEGREES", "orbit camera: turn about the vertical axis (the paper's R_y)", "30"),
+    "--phi": ("DEGREES", "orbit camera: tilt (the paper's R_x; positive looks up from below)", "-20"),
+    "--distance": (
+        "LENGTH",
+        "orbit camera: from the look-at point",
+        "20 x (half the box's largest side)/5, 20 for -5:5",
+    ),
+}
+SET_HELP = (
+    "march settings in world units (tol, min_step, max_step, max_steps, max_distance) or switches "
+    "(polynomial, skip_empty, adaptive_aa: 0 or 1); repeatable"
+)
+SET_DEFAULT = (
+    "relative to the scene's size S (the box's diagonal): tol 1e-9 S, min_step 1e-5 S, max_step S/50, "
+    "max_steps 10000, max_distance 10 S; switches on"
+)
+
+
+def _help(text: str, default: str) -> str:
+    """An option's help: what it does, then its default, or "(required)" (argparse's % escaped)."""
+    tail = f"({default})" if default.startswith("required") else f"(default: {default})"
+    return f"{text} {tail}".replace("%", "%%")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fsurf", description="Render implicit surfaces typed as equations.")
-    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    parser = _Parser(
+        prog="fsurf",
+        description="Render implicit surfaces typed as equations.",
+        epilog="'fsurf COMMAND --help' lists a command's options; with no command, on a terminal: the REPL.",
+    )
+    parser.add_argument("--version", action="version", version=f"fsurf {__version__}")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
 
     render = sub.add_parser("render", help="render one equation to an image")
     render.add_argument("equation", help='e.g. "sin(x) sin(y) sin(z) = -0.1" (definitions may precede it, with ;)')
-    render.add_argument("-o", "--output", help="image file: .png, .exr (with Z, N, P channels), .tif, .jpg")
-    for option in SCENE_OPTIONS:
-        render.add_argument(option, metavar="VALUE")
-    for option in ORBIT_OPTIONS:
-        render.add_argument(option, metavar="DEGREES" if option != "--distance" else "LENGTH")
-    render.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="tol, min_step, max_step, ...")
-    render.add_argument("--stats", action="store_true", help="print evaluations per ray and timings")
-    render.add_argument("--show-code", action="store_true", help="print the generated kernel source")
-    render.add_argument("--tiles", type=int, metavar="N", help="render in N×N-pixel tiles, for images too big to hold")
-    add_dispatch_arguments(render)  # where the tiles run
+    render.add_argument(
+        "-o",
+        "--output",
+        metavar="FILE",
+        help=_help("the image: .png, .exr (with Z, N, P channels), .tif, .jpg", "required, unless --show-code"),
+    )
+    for option, (form, text, default) in SCENE_HELP.items():
+        render.add_argument(option, metavar=form, help=_help(text, default))
+    for option, (form, text, default) in ORBIT_HELP.items():
+        render.add_argument(option, metavar=form, help=_help(text, default))
+    render.add_argument(
+        "--fit",
+        action="store_true",
+        help=_help("place the camera so the surface inside the bounds fills the image (view fit)", "off"),
+    )
+    render.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=_help(SET_HELP, SET_DEFAULT))
+    render.add_argument("--stats", action="store_true", help=_help("print evaluations per ray and timings", "off"))
+    render.add_argument("--show-code", action="store_true", help=_help("print the generated kernel source", "off"))
+    render.add_argument(
+        "--tiles",
+        type=int,
+        metavar="N",
+        help=_help("render in N x N-pixel tiles, for images too big to hold", "none: the whole image at once"),
+    )
+    add_dispatch_arguments(render, "the tiles")
 
     run = sub.add_parser("run", help="run a .fsurf script (the statements the REPL takes)")
-    run.add_argument("script")
-    run.add_argument("-o", "--output", help="where to write the final scene when the script has no save")
-    run.add_argument("--stats", action="store_true")
-    add_dispatch_arguments(run)  # for its animate statements
+    run.add_argument("script", help="a .fsurf script: its save statements write images, its animate statements frames")
+    run.add_argument(
+        "-o",
+        "--output",
+        metavar="FILE",
+        help=_help("where to write the final scene when the script has no save", "none"),
+    )
+    run.add_argument("--stats", action="store_true", help=_help("print evaluations per ray and timings", "off"))
+    add_dispatch_arguments(run, "its animations' frames")
 
     animate = sub.add_parser("animate", help="render a script's animate statement: numbered frames and previews")
-    animate.add_argument("script", help="a .fsurf script with an animate statement")
-    animate.add_argument("-o", "--output", required=True, help="frame files: out/frame_%%04d.png (or {n}; .png, .exr)")
-    animate.add_argument("--frames", type=int, metavar="N", help="the number of frames (overrides the statement's)")
-    add_dispatch_arguments(animate)
-    animate.add_argument("--preview", help="animated preview: .gif, or .mp4 with ffmpeg; none (default: FRAME.gif)")
-    animate.add_argument("--sheet", help="contact sheet, a grid of thumbnails (.png); none (default: FRAME_sheet.png)")
-    animate.add_argument("--force", action="store_true", help="render every frame, even those up to date")
-    animate.add_argument("--stats", action="store_true", help="print evaluations per ray and timings per frame")
+    animate.add_argument("script", help="a .fsurf script with one animate statement")
+    animate.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="PATTERN",
+        help=_help("frame files: out/frame_%04d.png (or {n}; .png, .exr), or a folder", "required"),
+    )
+    animate.add_argument(
+        "--frames", type=int, metavar="N", help=_help("the number of frames", "the statement's frames, else 60")
+    )
+    add_dispatch_arguments(animate, "the frames")
+    animate.add_argument(
+        "--preview",
+        metavar="FILE|none",
+        help=_help("animated preview: .gif, or .mp4 with ffmpeg", "FRAME.gif beside the frames"),
+    )
+    animate.add_argument(
+        "--sheet",
+        metavar="FILE|none",
+        help=_help("contact sheet, a grid of thumbnails (.png)", "FRAME_sheet.png beside the frames"),
+    )
+    animate.add_argument(
+        "--force",
+        action="store_true",
+        help=_help("render every frame, even those up to date", "off: finished frames are kept"),
+    )
+    animate.add_argument(
+        "--stats", action="store_true", help=_help("print evaluations per ray and timings per frame", "off")
+    )
 
     sample = sub.add_parser("sample", help="sample an expression on a grid: a data file for fourier(...)")
     sample.add_argument("expression", help='e.g. "abs(x) + abs(y) + abs(z) - 1" (definitions may precede it, with ;)')
-    sample.add_argument("--grid", required=True, metavar="N", help="samples per axis: 32, or 32x32x16")
-    sample.add_argument("--bounds", metavar="LO:HI", help="the box the samples span: -1:1 or -1:1,-1:1,0:2")
-    sample.add_argument("--periodic", action="store_true", help="N samples per period (the far face left out)")
-    sample.add_argument("-o", "--output", required=True, help=".npz (data, box, periodic) or .npy (the array only)")
+    sample.add_argument(
+        "--grid", required=True, metavar="N|NxNxN", help=_help("samples per axis: 32, or 32x32x16", "required")
+    )
+    sample.add_argument(
+        "--bounds",
+        metavar="lo:hi|x0:x1,y0:y1,z0:z1",
+        help=_help("the box the samples span", "the expression's own bounds statement, else -5:5"),
+    )
+    sample.add_argument(
+        "--periodic",
+        action="store_true",
+        help=_help("N samples per period (the far face left out)", "off: both faces sampled"),
+    )
+    sample.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="FILE",
+        help=_help(".npz (data, box, periodic) or .npy (the array only)", "required"),
+    )
 
     repl = sub.add_parser("repl", help="the interactive shell (also: fsurf with no arguments on a terminal)")
-    repl.add_argument("script", nargs="?", help="a .fsurf script to run first")
-    repl.add_argument("-o", "--output", help="also write every render to this file ({n} numbers them)")
-    repl.add_argument("--images", choices=IMAGE_MODES, default="auto")
-    repl.add_argument("--no-preview", action="store_true", help="skip the quick low-resolution preview")
+    repl.add_argument("script", nargs="?", help="a .fsurf script to run first (default: none)")
+    repl.add_argument(
+        "-o", "--output", metavar="FILE", help=_help("also write every render to this file ({n} numbers them)", "none")
+    )
+    repl.add_argument(
+        "--images",
+        choices=IMAGE_MODES,
+        default="auto",
+        metavar="|".join(IMAGE_MODES),
+        help=_help(
+            "how images are drawn in the terminal", "auto: $FSURF_IMAGES, else what the terminal says it can show"
+        ),
+    )
+    repl.add_argument(
+        "--no-preview",
+        action="store_true",
+        help=_help("skip the quick low-resolution preview", "off: a preview first for larger renders"),
+    )
 
     gallery = sub.add_parser("gallery", help="render gallery/*.fsurf and write the gallery index")
     gallery.add_argument("folder", nargs="?", help="a folder of .fsurf scripts (default: the project's gallery/)")
-    gallery.add_argument("--force", action="store_true", help="render every scene, changed or not")
-    gallery.add_argument("--jobs", type=int, help="worker processes (default: one per core)")
+    gallery.add_argument(
+        "--force",
+        action="store_true",
+        help=_help("render every scene, changed or not", "off: unchanged scenes are kept"),
+    )
+    gallery.add_argument("--jobs", type=int, metavar="N", help=_help("worker processes", "one per core"))
+
+    warmup = sub.add_parser(
+        "warmup", help="compile fsurf's marchers for this machine (or a cluster's workers) ahead of time"
+    )
+    warmup.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help=_help(
+            "compile on every worker of this Dask cluster too", f"${SCHEDULER_ENV} if set, else this machine only"
+        ),
+    )
 
     try:  # the benchmarks ship beside fsurf (the `bench` package); their parts load only when run
         from bench.runner import add_arguments as add_bench_arguments
@@ -139,7 +296,44 @@ def _scene_statements(args) -> list[tuple[str, str]]:
         )
     if args.set:
         out.append(("--set", "set " + ", ".join(args.set)))
+    if getattr(args, "fit", False):
+        out.append(("--fit", "view fit"))  # last: it frames the scene the other options made
     return out
+
+
+# options that place the camera, and the options each cannot go with (the CLI's options have no order)
+CAMERA_CONFLICTS = {
+    "--eye": ("--theta", "--phi", "--distance", "--fit"),
+    "--up": ("--theta", "--phi", "--distance"),
+    "--look-at": ("--fit",),
+    "--distance": ("--fit",),
+}
+
+
+def _check_camera_options(args) -> None:
+    """Refuse options that place the camera twice (--eye with --theta, --fit with --eye), naming both."""
+    given = {o for o in (*SCENE_OPTIONS, *ORBIT_OPTIONS) if getattr(args, o[2:].replace("-", "_"), None) is not None}
+    if getattr(args, "fit", False):
+        given.add("--fit")
+    for option, others in CAMERA_CONFLICTS.items():
+        clash = next((o for o in others if o in given), None) if option in given else None
+        if clash == "--fit":
+            raise FsurfError(f"{option} and --fit both place the camera: --fit chooses where it stands; give one")
+        if clash:
+            raise FsurfError(
+                f"{option} and {clash} both place the camera: an eye (--eye, --up) or an orbit"
+                " (--theta, --phi, --distance); give one"
+            )
+
+
+def _script_hint(text: str) -> None:
+    """`fsurf render spin.fsurf`: a script given where an equation goes."""
+    name = text.strip()
+    if re.fullmatch(r"[^\s;=]+\.fsurf", name):
+        raise FsurfError(
+            f"'{name}' is a script, not an equation: run it with 'fsurf run {name}'"
+            f" (or 'fsurf animate {name} -o FRAMES' for its animate statement)"
+        )
 
 
 def _print_stats(stats: dict, out=sys.stdout) -> None:
@@ -172,6 +366,8 @@ def _render(args) -> int:
     from fsurf.scene import scene_from_text
 
     start = time.perf_counter()
+    _script_hint(args.equation)
+    _check_camera_options(args)
     scene = scene_from_text(args.equation)
     if any(isinstance(s, Animate) for s in parse(args.equation, Env())[0]):
         raise FsurfError("fsurf render draws one image: put the animate statement in a script for 'fsurf animate'")
@@ -192,9 +388,21 @@ def _render(args) -> int:
         raise FsurfError("--workers and --scheduler spread a render's tiles: add --tiles N (e.g. --tiles 1024)")
     result = render_scene(scene, parse_s=time.perf_counter() - start)
     result.save(args.output)
+    print(f"wrote {args.output}")
+    _print_view(result)
     if args.stats:
         _print_stats(result.stats)
     return 0
+
+
+def _print_view(result, out=sys.stdout) -> None:
+    """What the image shows when it is not the shaded surface: the evals view's scale."""
+    if result.scene.view == "evals":
+        top = result.stats["evals_per_ray_max"]
+        print(
+            f"evals view: point evaluations per pixel, from 0 (black) through purple and orange to {top} (yellow)",
+            file=out,
+        )
 
 
 def _render_tiled(args) -> int:
@@ -204,14 +412,13 @@ def _render_tiled(args) -> int:
     text = "\n".join([args.equation, *(statement for _, statement in _scene_statements(args))])
     dispatch = dict(workers=args.workers, scheduler=args.scheduler, progress=ProgressBar("tiles"))
     stats = tiles.render_tiled(text, args.output, tile=args.tiles, **dispatch)
+    print(f"wrote {args.output}")
     if args.stats:
         _print_stats(stats)
     return 0
 
 
 def _sample(args) -> int:
-    import re
-
     from fsurf.app.sampling import sample_to_file
     from fsurf.lang.parse import parse
     from fsurf.scene import scene_from_text
@@ -283,6 +490,27 @@ def _animate(args) -> int:
     return 0
 
 
+def _warmup(args) -> int:
+    """`fsurf warmup`: compile every entry point here (and on each worker of a cluster), one line each."""
+    import os
+
+    from fsurf.app import warmup
+
+    def line(w) -> str:
+        return f"{w.name}: {'compiled in' if w.compiled else 'in the cache, loaded in'} {w.seconds:.1f} s"
+
+    start = time.perf_counter()
+    print("compiling fsurf for this machine (once; a later update compiles again)", flush=True)
+    warmup.warm(report=lambda w: print("  " + line(w), flush=True))
+    print(f"done in {time.perf_counter() - start:.1f} s: first renders here now only load the compiled code")
+    scheduler = args.scheduler or os.environ.get(SCHEDULER_ENV)
+    if scheduler:
+        for worker, warmed in warmup.warm_cluster(scheduler).items():
+            compiled = [w for w in warmed if w.compiled]
+            print(f"{worker}: {len(compiled)} of {len(warmed)} compiled, {sum(w.seconds for w in warmed):.1f} s")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """The `fsurf` command; returns the exit status (2 for user errors, 130 for Ctrl-C)."""
     argv = sys.argv[1:] if argv is None else argv
@@ -297,6 +525,8 @@ def main(argv: list[str] | None = None) -> int:
             return _animate(args)
         if args.command == "sample":
             return _sample(args)
+        if args.command == "warmup":
+            return _warmup(args)
         if args.command == "bench":
             from bench.runner import from_args
 
@@ -322,17 +552,21 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def add_dispatch_arguments(parser) -> None:
-    """--workers and --scheduler for a command that renders many frames or tiles."""
-    from fsurf.app.batch import SCHEDULER_ENV
+SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"  # fsurf.app.batch reads it too; written here so that --help imports nothing
 
+
+def add_dispatch_arguments(parser, what: str = "the renders") -> None:
+    """--workers and --scheduler for a command that renders many frames or tiles (`what`)."""
     parser.add_argument(
-        "--workers", type=int, metavar="N", help="local worker processes (default: one per core; 1: this process)"
+        "--workers",
+        type=int,
+        metavar="N",
+        help=_help(f"local worker processes for {what}; 1 renders in this process", "one per core"),
     )
     parser.add_argument(
         "--scheduler",
         metavar="tcp://HOST:PORT",
-        help=f"run on a Dask distributed cluster instead (default: ${SCHEDULER_ENV} if set)",
+        help=_help(f"run {what} on a Dask distributed cluster instead", f"${SCHEDULER_ENV} if set, else local"),
     )
 
 
