@@ -271,6 +271,8 @@ def render_scene(
         "aa": scene.aa,
     }
     stats["skip_empty"] = marcher.skipper is not None  # empty-space skipping ran (fsurf.march.skip)
+    if marcher.note:
+        stats["note"] = marcher.note
     stats["solver"] = marcher.reason  # "polynomial (degree 4)", or why the scene is marched
     if fallbacks:
         fell = sum(int(f.sum()) for f in fallbacks)

@@ -36,6 +36,7 @@ class Marcher:
     polynomial: object | None = None  # fsurf.kernels.polynomial.PolynomialSurface
     skipper: object | None = None  # the empty-space pre-pass's interval kernel (F alone)
     entries: tuple = ()  # the compiled entry points (fsurf.jitcache.Entry) its rays need
+    note: str = ""  # what was left out and why, for the stats
 
     def march(
         self, origins: np.ndarray, directions: np.ndarray, progress: Callable[[float], None] | None = None, window=None
@@ -95,11 +96,13 @@ def choose(scene, expr, kernel) -> Marcher:
 
         entries = (roots.ENTRY, robust.ENTRY)  # a polynomial F is solved along each ray; robust takes what it cannot
         return Marcher(scene, kernel.surface, params, solver.reason, polynomial=solver.surface, entries=entries)
-    skipper = None
+    skipper, note = None, ""
     if scene.method == "robust":
         from fsurf.march import skip
 
-        skipper = skip.interval_kernel(scene, expr, names)  # None where skipping is off or does not pay
+        skipper = skip.interval_kernel(scene, expr, names)  # None where skipping is off, does not pay or is cold
+        if skipper is None and scene.switch("skip_empty") and skip.pays_off(expr, scene.width * scene.height):
+            note = "empty-space skipping left out: not compiled for this machine yet ('fsurf warmup' compiles it)"
     marching = robust.ENTRIES[scene.method]
     entries = (marching,) if skipper is None else (marching, skip.ENTRY)
-    return Marcher(scene, kernel.surface, params, solver.reason, skipper=skipper, entries=entries)
+    return Marcher(scene, kernel.surface, params, solver.reason, skipper=skipper, entries=entries, note=note)

@@ -202,8 +202,20 @@ def pays_off(expr, rays: int) -> bool:
 
 
 def wanted(scene, expr) -> bool:
-    """Whether the scene's rays get the pre-pass: `skip_empty` is on and it pays off."""
-    return scene.switch("skip_empty") and pays_off(expr, scene.width * scene.height)
+    """Whether the scene's rays get the pre-pass: `skip_empty` is on and it pays off (`pays_off`)
+    and, for elementary F, the pre-pass is compiled for this machine already (`cold`)."""
+    return scene.switch("skip_empty") and pays_off(expr, scene.width * scene.height) and not cold(expr)
+
+
+def cold(expr) -> bool:
+    """Whether the pre-pass would first have to be compiled for an F without fourier() terms.
+
+    Compiling it takes seconds, once per machine; for elementary F it saves
+    a fraction of a march that takes tenths of a second, so a machine's first
+    render goes without it (and shows sooner). `fsurf warmup`, a certified
+    render or a Fourier term's render compiles it, and from then on it runs.
+    """
+    return not ENTRY.cached() and not expr.atoms(Fourier)
 
 
 def interval_kernel(scene, expr, parameters: tuple[str, ...]):

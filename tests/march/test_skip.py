@@ -25,7 +25,20 @@ PAYS_OFF = skip.pays_off  # the real rule, before the fixture below forces skipp
 
 @pytest.fixture(autouse=True)
 def skip_everywhere(monkeypatch):
+    skip.ENTRY.load()  # compiled, so that a machine's first render (which goes without it) is not what runs
     monkeypatch.setattr(skip, "pays_off", lambda expr, rays: True)
+
+
+def test_a_machines_first_render_goes_without_compiling_the_pre_pass(monkeypatch, tmp_path):
+    """Compiling the pre-pass costs a first render more than it saves for elementary F; Fourier terms keep it."""
+    from fsurf.app.sampling import sample_to_file
+
+    sample_to_file("x^2 + y^2 + z^2 - 1", 12, tmp_path / "ball.npz", bounds=(-1.5, 1.5))
+    fourier = f'fourier("{tmp_path / "ball.npz"}") = 0'
+    assert fsurf.render("sin(x) sin(y) sin(z) = -0.1", width=16, height=16).stats["skip_empty"]
+    monkeypatch.setattr(skip.ENTRY, "cached", lambda: False)  # as on a machine that has not compiled it
+    assert not fsurf.render("sin(x) sin(y) sin(z) = -0.2", width=16, height=16).stats["skip_empty"]
+    assert fsurf.render(fourier, width=16, height=16, bounds=(-1.5, 1.5)).stats["skip_empty"]
 
 
 @functools.cache
