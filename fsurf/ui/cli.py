@@ -351,6 +351,8 @@ def _print_stats(stats: dict, out=sys.stdout) -> None:
     if "solver" in stats:
         fell = stats.get("polynomial_fallback_fraction")
         print(f"solver: {stats['solver']}" + (f", {100 * fell:.2f}% of rays marched" if fell else ""), file=out)
+    if stats.get("note"):
+        print(stats["note"], file=out)
     if stats.get("skip_empty"):
         per_ray = stats.get("interval_evals_per_ray_mean", 0.0)
         print(f"empty space skipped by interval bounds: {per_ray:.2f} interval evaluations per ray", file=out)
