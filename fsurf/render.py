@@ -394,3 +394,28 @@ def kernels_compiled() -> int:
     from fsurf.kernels import surface
 
     return surface.compile_count
+
+
+def trace_ray(result: Render, x: int, y: int):
+    """The march of pixel (x, y)'s centre ray in `result`, replayed with every sample (fsurf.march.replay).
+
+    The ray, the kernel, the settings and the empty-space pre-pass's narrowing
+    are the render's own. The robust, newton and monotone marchers are
+    replayed as they ran; a polynomial or certified render's ray is replayed
+    with the robust marcher (its `method` says which ran).
+    """
+    from fsurf.march import replay, skip
+
+    scene = dataclasses.replace(result.scene, camera=result.camera or result.scene.camera, fit=False)
+    if not (0 <= x < scene.width and 0 <= y < scene.height):
+        raise FsurfError(f"pixel ({x}, {y}) is outside the {scene.width}x{scene.height} image")
+    params = result.kernel.parameter_array(scene.env.parameters)
+    origin, direction = result.origins[y, x], result.directions[y, x]
+    span = None
+    if result.stats.get("skip_empty") and scene.method == "robust":
+        interval = skip.value_kernel(result.kernel.expr, scene.equation.parameters, scene.equation.text)
+        o, d = origin[None, None], direction[None, None]
+        starts, ends, _ = skip.grid_span(interval, params, o, d, scene, (x, y, x + 1, y + 1))
+        span = (float(starts[0, 0]), float(ends[0, 0]))
+    settings = scene.march_settings()
+    return replay.replay(result.kernel.surface, params, origin, direction, scene.bounds, settings, scene.method, span)
