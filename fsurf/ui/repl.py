@@ -25,6 +25,7 @@ from fsurf.lang.words import (
     METHODS,
     ORBIT_KEYS,
     SETTINGS_KEYS,
+    VIEWS,
 )
 from fsurf.ui.session import COMMANDS, EXAMPLE, Session, strip_comments
 from fsurf.ui.terminal import IMAGE_MODES, Screen
@@ -55,6 +56,7 @@ def is_complete(text: str) -> bool:
 
 _WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*$")
 _PATH_STATEMENT = re.compile(r"(?:^|;)\s*save\s+[\"']?([^\"';]*)$")
+_FOURIER_FILE = re.compile(r"\bfourier\(\s*[\"']?([^\"',;()\s]*)$")  # the file a fourier( term names
 
 
 def completions(session: Session, text: str, requested: bool = False) -> list[tuple[str, int, str]]:
@@ -83,6 +85,8 @@ def completions(session: Session, text: str, requested: bool = False) -> list[tu
     candidates: list[tuple[str, str]] = []
     if re.fullmatch(r"method\s+", head):
         candidates += [(m, "marcher") for m in METHODS]
+    elif re.fullmatch(r"view\s+", head):
+        candidates += [(v, "view") for v in VIEWS]
     elif re.match(r"animate\b.*\bease\s+$", head):
         candidates += [(e, "ease") for e in EASES]
     elif assignments and "=" not in assignments[2].split(",")[-1]:
@@ -159,7 +163,11 @@ def _completer(session: Session):
     class FsurfCompleter(Completer):
         def get_completions(self, document, complete_event):
             text = document.text_before_cursor
-            path = re.match(r"\s*:(?:save|output|load)\s+[\"']?(.*)$", text) or _PATH_STATEMENT.search(text)
+            path = (
+                re.match(r"\s*:(?:save|output|load)\s+[\"']?(.*)$", text)
+                or _PATH_STATEMENT.search(text)
+                or _FOURIER_FILE.search(text)
+            )
             if path:
                 sub = Document(path[1], len(path[1]))
                 yield from paths.get_completions(sub, complete_event)
@@ -176,6 +184,10 @@ def _key_bindings():
 
     keys = KeyBindings()
 
+    @keys.add("tab")
+    def _complete(event):
+        complete(event.current_buffer)
+
     @keys.add("enter", filter=has_completions)
     def _take_completion(event):
         buffer = event.current_buffer
@@ -191,6 +203,31 @@ def _key_bindings():
         _enter(event.current_buffer)
 
     return keys
+
+
+def complete(buffer) -> None:
+    """Tab: one candidate is taken at once; several fill in what they share, then a second Tab walks the menu."""
+    from prompt_toolkit.completion import CompleteEvent
+
+    state = buffer.complete_state
+    if state is not None and state.current_completion is not None:  # walking the menu already
+        buffer.complete_next()
+        return
+    found = list(buffer.completer.get_completions(buffer.document, CompleteEvent(completion_requested=True)))
+    if len(found) == 1:
+        buffer.cancel_completion()
+        buffer.apply_completion(found[0])
+        return
+    starts = {c.start_position for c in found}
+    if len(starts) == 1:
+        typed = buffer.document.text_before_cursor[len(buffer.document.text_before_cursor) + starts.pop() :]
+        shared = os.path.commonprefix([c.text for c in found])
+        if len(shared) > len(typed) and shared.startswith(typed):
+            buffer.cancel_completion()
+            buffer.insert_text(shared[len(typed) :])
+            return
+    if found:
+        buffer.start_completion(select_first=False) if state is None else buffer.complete_next()
 
 
 def _enter(buffer) -> None:

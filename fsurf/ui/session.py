@@ -25,16 +25,20 @@ import shlex
 import time
 from pathlib import Path
 
+import numpy as np
+
 from fsurf.app.script import play
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Setting
+from fsurf.lang.words import METHODS
 from fsurf.scene import Scene
 from fsurf.ui.terminal import IMAGE_MODES, Screen, detect_images
 
 PREVIEW_DIVISOR = 4  # the quick preview is 1/4 of the size each way
 PREVIEW_MIN_PIXELS = 160 * 160  # smaller renders are quick enough to skip the preview
 EXAMPLE = "sin(x) sin(y) sin(z) = -0.1"
+SMALL_SHARE = 0.02  # a render whose hits cover less of the image than this suggests :fit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +59,8 @@ COMMANDS = (
     Command("show", "", "the session as statements: definitions, equation, scene", "_show"),
     Command("code", "", "the generated kernel source for the current equation", "_code"),
     Command("stats", "", "evaluations per ray and timings of the last render", "_stats"),
+    Command("fit", "", "place the camera so the surface inside the bounds fills the image", "_fit"),
+    Command("ray", "X Y", "F along pixel (X, Y)'s ray: the marcher's samples, its bracket and the root", "_ray"),
     Command("preview", "on|off", "draw a quick 1/4-size preview before each full render", "_preview"),
     Command("image", "MODE", "how images are drawn: " + ", ".join(IMAGE_MODES[:-1]) + " or off", "_image"),
     Command("reset", "", "forget every definition and setting (history stays)", "_reset"),
@@ -111,7 +117,11 @@ class Session:
         except KeyboardInterrupt:
             self.screen.end_progress()
             self.screen.write("\x1b[0m" if self.screen.colour else "")
-            self.screen.line("interrupted", "dim")
+            typed = " ".join(stripped.split())
+            typed = typed if len(typed) <= 40 else typed[:39] + "…"
+            self.screen.line(
+                f"interrupted: '{typed}' is not applied; everything stays as it was (↑ brings it back)", "dim"
+            )
         except Exception as err:  # a bug, not a user error: one line, the traceback only on request
             self.screen.end_progress()
             if os.environ.get("FSURF_DEBUG"):
@@ -161,9 +171,7 @@ class Session:
                         err.located(text, source)
                     raise
         except KeyboardInterrupt:
-            self._commit(env, scene, definitions, self.last)  # keep what was typed; the picture is stale
-            self.script.append(text)
-            raise
+            raise  # nothing is committed: the input did not happen (files it saved before stay)
         self._commit(env, scene, definitions, last)
         self.script.append(text)
         if rendered is not None:
@@ -244,7 +252,9 @@ class Session:
         parts.append(f"{100 * s['hit_fraction']:.0f}% hit")
         text = " · ".join(parts)
         if s["hit_fraction"] == 0:
-            text += " — nothing hit: is the surface inside the bounds, and in view?"
+            text += " — nothing hit: is the surface inside the bounds, and in view? (:fit frames it)"
+        elif s["hit_fraction"] < SMALL_SHARE:
+            text += f" — the surface covers under {100 * SMALL_SHARE:.0f}% of the image: :fit frames it"
         return text
 
     def _write(self, result, path: str) -> None:
@@ -280,7 +290,8 @@ class Session:
             ("g(u, v) := u^2 + v^2", "a function; r := sqrt(x^2 + y^2) names an expression"),
             ("size 512x512   bounds -5:5", "also: eye 12, 9, 15  look_at  up  fov 40"),
             ("orbit theta=30, phi=-20", "the paper's orbit camera; distance=20"),
-            ("method robust   aa 2", "marcher (robust | monotone | newton), supersampling"),
+            ("method robust   aa 2", f"marcher ({' | '.join(METHODS)}), supersampling"),
+            ("view fit   view evals", "frame the surface; show evaluations per pixel (view shaded: back)"),
             ('front gold   save "out.png"', "colours: front back background; save renders and writes"),
             ("animate a from 0 to 1, frames 24", "frames (to -o FILE_%04d.png or animation_frames/); also theta"),
         ):
@@ -354,6 +365,53 @@ class Session:
             shown = f"{value:.4g}" if isinstance(value, float) else str(value)
             self.screen.line(f"  {key:<24} {shown}")
         self.screen.line(f"  {'kernels compiled':<24} {kernels_compiled()} in this process")
+
+    def _fit(self, args: str):
+        """Frame the surface once: the camera moves (along its own direction) and stays there for what follows."""
+        if args:
+            raise FsurfError(f":fit takes nothing after it, not '{args}'")
+        if self.scene.equation is None:
+            raise FsurfError("there is no surface to frame yet: type an equation first")
+        from fsurf.render import fitted_camera
+
+        scene = self.scene
+        camera = fitted_camera(dataclasses.replace(scene, fit=True))
+        placed = dataclasses.replace(scene, camera=camera, fit=False, auto=scene.auto - {"eye", "look_at", "distance"})
+        last = self._render(placed)
+        self._commit(self.env, placed, self.definitions, last)
+        self.script.append(placed.camera.describe())
+
+    def _ray(self, args: str):
+        parts = args.replace(",", " ").split()
+        if len(parts) != 2 or not all(p.lstrip("-").isdigit() for p in parts):
+            raise FsurfError(f"write :ray X Y, a pixel's column and row (0, 0 is the top left), not ':ray {args}'")
+        if self.last is None:
+            raise FsurfError("nothing has been rendered yet: :ray looks at a pixel of the last render")
+        from fsurf.march import replay
+        from fsurf.render import trace_ray
+        from fsurf.ui import rayplot
+
+        x, y = int(parts[0]), int(parts[1])
+        trace = trace_ray(self.last, x, y)
+        method = self.last.stats.get("solver", "")
+        replayed_for = None
+        if self.last.scene.method not in replay.REPLAYED:
+            replayed_for = f"{self.last.scene.method} marching"
+        elif method.startswith("polynomial"):
+            replayed_for = f"the {method} solver"
+        if trace.t0 <= trace.t1:
+            o, d = self.last.origins[y, x], self.last.directions[y, x]
+            params = self.last.kernel.parameter_array(self.last.scene.env.parameters)
+            ts, fs = replay.curve(self.last.kernel.surface, params, o, d, trace.t0, trace.t1)
+            if self.screen.images != "off":
+                self.screen.show(rayplot.plot(trace, ts, fs))
+            top = rayplot.scale(fs, trace)
+        else:
+            top = 1.0
+        for line in rayplot.describe(trace, x, y, replayed_for, top):
+            self.screen.line(line)
+        if replayed_for and trace.hit is not None and np.isfinite(self.last.depth[y, x]):
+            self.screen.line(f"  the render's hit: t = {self.last.depth[y, x]:.12g}", "dim")
 
     def _preview(self, args: str):
         if args.lower() not in ("on", "off", ""):

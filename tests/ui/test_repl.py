@@ -111,7 +111,9 @@ def test_errors_leave_the_session_intact(tmp_path):
     assert s.last_error is None and s.last is not before[2] and s.env.parameters["a"] == 1.1
 
 
-def test_ctrl_c_during_a_render_stops_it_and_keeps_the_settings():
+def test_ctrl_c_during_a_render_stops_it_and_rolls_the_input_back():
+    """A render stopped by Ctrl-C undoes the input that started it (a size 2048x2048 stays out), and says so."""
+
     class Interrupting(Screen):
         def progress(self, label):
             def stop(fraction):
@@ -121,15 +123,58 @@ def test_ctrl_c_during_a_render_stops_it_and_keeps_the_settings():
 
     s, _ = session()
     run(s, SMALL, SPHERE)
-    shown = s.last
+    shown, before = s.last, (s.env, s.scene, s.definitions)
     out = io.StringIO()
     s.screen = Interrupting(out, images="off")
-    run(s, "orbit theta=70")
-    assert "interrupted" in out.getvalue()
-    assert s.last is shown and s.scene.camera.theta == 70  # typed and kept; only the picture is stale
+    run(s, "size 2048x2048")
+    assert "interrupted: 'size 2048x2048' is not applied; everything stays as it was" in out.getvalue()
+    run(s, "a := 2; orbit theta=70")
+    assert s.last is shown and (s.env, s.scene, s.definitions) == before
     s.screen = Screen(out, images="off")
     run(s, "orbit theta=75")
-    assert s.last is not shown and s.last.scene.camera.theta == 75
+    assert s.last is not shown and s.last.scene.camera.theta == 75 and s.last.rgba.shape == (48, 48, 4)
+
+
+def test_fit_frames_a_small_surface_and_says_so_first():
+    s, out = session()
+    run(s, SMALL, "x^2 + y^2 + z^2 + 0.3 sin(4x) sin(4y) sin(4z) = 1")
+    assert s.last.stats["hit_fraction"] < 0.02 and "under 2% of the image: :fit frames it" in out.getvalue()
+    run(s, ":fit")
+    assert s.last_error is None and s.last.stats["hit_fraction"] > 0.3
+    direction = s.scene.camera.basis()[3]
+    run(s, "orbit theta=120")  # the camera goes on from where :fit put it
+    assert s.last.stats["hit_fraction"] > 0.2 and not np.allclose(s.scene.camera.basis()[3], direction)
+
+
+def test_ray_shows_the_root_finding_of_one_pixel():
+    s, out = session(images="blocks")
+    run(s, SMALL, SPHERE + "; set polynomial=0")
+    clear(out)
+    run(s, ":ray 24 24")
+    text = out.getvalue()
+    assert s.last_error is None and "\x1b[" in text  # the plot, drawn as half-blocks
+    assert "pixel (24, 24): robust marching" in text and "refining" in text and "bracket: F changes sign" in text
+    hit = float(re.search(r"hit at t = (\S+)", text)[1])
+    assert hit == pytest.approx(s.last.depth[24, 24], rel=1e-11)  # printed to 12 digits
+    clear(out)
+    run(s, ":ray 0 0", ":ray 99 0", ":ray x")
+    assert "outside the 48x48 image" in out.getvalue() and "write :ray X Y" in out.getvalue()
+
+
+def test_ray_on_a_polynomial_says_which_solver_rendered_it():
+    s, out = session()
+    run(s, SMALL, SPHERE)
+    clear(out)
+    run(s, ":ray 24 24")
+    assert "(the render used the polynomial (degree 2) solver)" in out.getvalue()
+    assert "the render's hit: t = " in out.getvalue()
+
+
+def test_help_lists_every_method_and_command():
+    s, out = session()
+    run(s, ":help")
+    for word in ("robust", "certified", "monotone", "newton", ":fit", ":ray X Y", "view evals"):
+        assert word in out.getvalue(), word
 
 
 def test_show_prints_the_session_as_a_script():
@@ -228,6 +273,33 @@ def test_completion_offers_functions_names_keywords_and_commands():
     assert ":save" in offered(":sa") and offered(":pre") == [":preview"]
     assert offered("method mo") == ["monotone"] and offered("orbit theta=3, p") == ["phi="]
     assert offered("x + y") == [] and "x" not in offered("x", tab=True)
+
+
+def test_tab_takes_one_candidate_at_once_and_completes_fourier_files(tmp_path, monkeypatch):
+    from prompt_toolkit.buffer import Buffer
+    from prompt_toolkit.document import Document
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "ball42.npz").write_bytes(b"")
+    s, _ = session()
+    run(s, "wobble := 0.3")
+
+    def tab(text):
+        buffer = Buffer(completer=repl._completer(s))
+        buffer.document = Document(text)
+        repl.complete(buffer)
+        return buffer.text
+
+    assert tab("b := wob") == "b := wobble"  # one candidate: taken by one press
+    assert tab("method cer") == "method certified" and tab("view ev") == "view evals"
+    assert tab("fourier(ba") == "fourier(ball42.npz" and tab('fourier("ba') == 'fourier("ball42.npz'
+    assert tab("x + sinh") == "x + sinh"  # already whole: nothing to add
+    assert tab("x + at") == "x + atan"  # atan and atan2 share atan: filled in, the menu waits for the rest
+
+
+def test_tab_in_a_real_prompt(tmp_path):
+    s, _ = drive("wobble := 0.3\r", "b := wob\t\r", history_file=tmp_path / "history")
+    assert s.definitions["b"] == "b := wobble"  # one Tab took the one candidate
 
 
 def test_highlighting_follows_the_parser_tables():
@@ -345,7 +417,9 @@ def test_real_repl_under_a_pty(tmp_path):
         child.send(f"{SMALL}\r")
         child.expect("fsurf>")
         child.send(f"{SPHERE}\r")
-        child.expect(r"48x48 in [\d.]+ s")
+        # a fresh cache: the first render compiles the marchers for this machine, and says so first
+        child.expect("compiling fsurf's .* for this machine, once")
+        child.expect(r"48x48 in [\d.]+ s", timeout=900)  # minutes on a loaded 2-core machine
         child.send(":save out.png\r")
         child.expect("wrote out.png")
         child.send("\x04")
