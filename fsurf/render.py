@@ -85,7 +85,9 @@ class Render:
             "ImageDescription": s.equation.text,
         }
         if s.view == "evals":
-            out["fsurf:view"] = f"evals: evaluations per pixel, 0 to {self.stats['evals_per_ray_max']}"
+            from fsurf.shade import heat_legend
+
+            out["fsurf:view"] = f"evals: point evaluations per pixel: {heat_legend(self.stats['evals_per_ray_max'])}"
         return out
 
     def save(self, path) -> None:

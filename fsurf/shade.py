@@ -165,6 +165,14 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
 # sRGB stops from no work to the most (dark to bright, like matplotlib's inferno): a pixel's colour
 # is interpolated between them in sRGB, so equal steps of work look like equal steps of colour
 HEAT_STOPS = ((0.0, 0.0, 0.02), (0.34, 0.06, 0.43), (0.74, 0.22, 0.33), (0.98, 0.56, 0.04), (0.99, 1.0, 0.64))
+HEAT_NAMES = ("black", "purple", "red", "orange", "yellow")
+
+
+def heat_legend(top: float) -> str:
+    """The heat map's scale in words: how many evaluations each of its colours stands for."""
+    stops = np.linspace(0.0, 1.0, len(HEAT_STOPS))
+    counts = [max(float(top), 2.0) ** f for f in stops]
+    return ", ".join(f"{c:.0f} {name}" for c, name in zip(counts, HEAT_NAMES, strict=True)) + " (a log scale)"
 
 
 def heat_srgb(fraction: np.ndarray) -> np.ndarray:
@@ -175,17 +183,23 @@ def heat_srgb(fraction: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(f, at, stops[:, c]) for c in range(3)], axis=-1)
 
 
-def heat(evals: np.ndarray, top: float, background=None) -> np.ndarray:
-    """(..., 4) linear premultiplied RGBA: evaluations per pixel from 0 to `top` as the heat map.
+def heat_fraction(evals, top: float) -> np.ndarray:
+    """Where on the heat map's scale (0 … 1) a pixel with `evals` evaluations lies: log(evals) / log(top)."""
+    return np.log(np.maximum(np.asarray(evals, dtype=np.float64), 1.0)) / np.log(max(float(top), 2.0))
 
-    A pixel whose ray never entered the box (no evaluation) shows the
-    background (transparent unless one is set), so the box's outline stays visible.
+
+def heat(evals: np.ndarray, top: float, background=None) -> np.ndarray:
+    """(..., 4) linear premultiplied RGBA: evaluations per pixel from 1 to `top` as the heat map, on a
+    logarithmic scale (a few rays that take hundreds of steps would otherwise leave the rest one colour).
+
+    A pixel whose ray was not marched (it missed the box, or skipping proved
+    it empty) shows the background (transparent unless one is set).
     """
     evals = np.asarray(evals, dtype=np.float64)
     rgba = np.zeros(evals.shape + (4,), dtype=np.float32)
     if background is not None:
         rgba[..., :3], rgba[..., 3] = srgb_to_linear(background), 1.0
     worked = evals > 0
-    rgba[worked, :3] = srgb_to_linear(heat_srgb(evals[worked] / max(top, 1.0)))
+    rgba[worked, :3] = srgb_to_linear(heat_srgb(heat_fraction(evals[worked], top)))
     rgba[worked, 3] = 1.0
     return rgba
