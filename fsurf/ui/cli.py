@@ -400,11 +400,10 @@ def _render(args) -> int:
 def _print_view(result, out=sys.stdout) -> None:
     """What the image shows when it is not the shaded surface: the evals view's scale."""
     if result.scene.view == "evals":
-        top = result.stats["evals_per_ray_max"]
-        print(
-            f"evals view: point evaluations per pixel, from 0 (black) through purple and orange to {top} (yellow)",
-            file=out,
-        )
+        from fsurf.shade import heat_legend
+
+        legend = heat_legend(result.stats["evals_per_ray_max"])
+        print(f"evals view: point evaluations per pixel: {legend}; not marched: background", file=out)
 
 
 def _render_tiled(args) -> int:

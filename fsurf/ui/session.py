@@ -255,6 +255,10 @@ class Session:
             text += " — nothing hit: is the surface inside the bounds, and in view? (:fit frames it)"
         elif s["hit_fraction"] < SMALL_SHARE:
             text += f" — the surface covers under {100 * SMALL_SHARE:.0f}% of the image: :fit frames it"
+        if result.scene.view == "evals":
+            from fsurf.shade import heat_legend
+
+            text += f"\nevals view, point evaluations per pixel: {heat_legend(s['evals_per_ray_max'])}"
         return text
 
     def _write(self, result, path: str) -> None:

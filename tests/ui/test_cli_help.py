@@ -2,6 +2,7 @@
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 
@@ -96,4 +97,4 @@ def test_render_says_what_it_wrote(tmp_path):
 def test_the_evals_view_prints_its_scale(tmp_path):
     done = fsurf("render", "x^2 + y^2 + z^2 = 1", "--size", "16x16", "--view", "evals", "-o", str(tmp_path / "e.png"))
     assert done.returncode == 0, done.stderr
-    assert "evals view: point evaluations per pixel, from 0 (black)" in done.stdout
+    assert re.search(r"evals view: point evaluations per pixel: 1 black, \d+ purple, .*, \d+ yellow", done.stdout)
