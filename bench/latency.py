@@ -10,6 +10,9 @@
   `a := …` is a runtime argument, so nothing recompiles (checked).
 - Peak memory (ru_maxrss) of a process rendering 1024×1024, beside one that
   renders 8×8, and of a 64³ full Fourier series render when fourier() exists.
+- Start-up (bench.startup): a new process to a cached 256² PNG beside
+  POV-Ray's, a new equation, the imports by package, shading at 512², a
+  machine's first render, each against issue 19's goal.
 """
 
 from __future__ import annotations
@@ -199,4 +202,6 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
         "Each process is started from this one. Memory: resident set of the child, its peak during the render "
         "measured (VmHWM reset just before) less what it held before."
     )
-    return [Table("Latency a user feels", columns, rows, [note])]
+    from bench import startup
+
+    return [Table("Latency a user feels", columns, rows, [note]), *startup.run(quick=quick, log=log)]
