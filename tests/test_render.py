@@ -115,3 +115,13 @@ def test_stats_print_the_share_supersampled(tmp_path):
     assert done.returncode == 0, done.stderr
     line = next(line for line in done.stdout.splitlines() if line.startswith("supersampled (2x2): "))
     assert 0 < float(line.split(": ")[1].split("%")[0]) < 50
+
+
+def test_a_render_shows_itself_in_a_notebook(tmp_path):
+    """Jupyter calls _repr_png_ on the last value of a cell: the PNG of the image, as save writes it."""
+    r = fsurf.render("x^2 + y^2 + z^2 = 1", width=24, height=16, bounds=(-2, 2))
+    png = r._repr_png_()
+    assert png.startswith(b"\x89PNG\r\n\x1a\n")
+    (tmp_path / "shown.png").write_bytes(png)
+    r.save(tmp_path / "saved.png")
+    np.testing.assert_array_equal(image.read(tmp_path / "shown.png").pixels, image.read(tmp_path / "saved.png").pixels)
