@@ -5,7 +5,11 @@ what `render` consumes. It is immutable: `apply` returns a new Scene, so a
 statement that fails leaves the old one intact. Step limits and tolerances
 default to fractions of the scene's size (the box diagonal, or the eye's
 distance from the look-at point when unbounded), so the same equation scaled
-by 1e-4 or 1e4 renders the same; `set` overrides them in world units.
+by 1e-4 or 1e4 renders the same; `set` overrides them in world units. The
+camera follows the box the same way until a statement places it: the parts
+of it no statement has set (`auto`: eye, look_at, an orbit's distance) move
+with the bounds (fsurf.camera.follow_box), and `view fit` leaves its
+look-at point and distance to the render, which frames the surface.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ prompt_toolkit, so tests drive it directly.
 An input either happens whole or not at all: the parser never changes the
 Env it is given and a Scene is immutable, so a statement that fails (or a
 render that fails) leaves everything as it was. Ctrl-C during a render
-stops it between ray chunks and keeps what was typed; only the picture is
-stale. Renders run in the foreground, so KeyboardInterrupt arrives where it
+stops it between ray chunks and undoes the input that started it (a
+`size 2048x2048` that takes too long stays out), and says so. Renders run in the foreground, so KeyboardInterrupt arrives where it
 should; progress comes from `render_scene`'s callback. Parameters are
 runtime arguments of the compiled kernel, so `a := 0.2`, a new camera or a
 new size re-renders without compiling anything.
