@@ -63,8 +63,9 @@ def cache_file(kind: str, key: str, suffix: str) -> Path:
     return cache_dir() / kind / f"{name}-py{sys.version_info[0]}{sys.version_info[1]}{suffix}"
 
 
+@functools.cache
 def sources_digest() -> str:
-    """One hash of the compiled modules' sources."""
+    """One hash of the compiled modules' sources (read once a process: every cached decoration asks)."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for name in COMPILED_MODULES:

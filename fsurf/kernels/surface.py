@@ -420,9 +420,11 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     global compile_count
     parameters = tuple(parameters)
     source, operations, calls = _generated(expr, parameters, equation)
-    from fsurf.fourier.series import prepare
+    terms = ()
+    if calls:  # bad data files fail before compiling; the series' module loads only for them
+        from fsurf.fourier.series import prepare
 
-    terms = tuple(prepare(call.spec) for call in calls)  # bad data files fail before compiling
+        terms = tuple(prepare(call.spec) for call in calls)
     key = digest(source)
     with _lock:
         if key not in _loaded:
