@@ -9,10 +9,11 @@ An input either happens whole or not at all: the parser never changes the
 Env it is given and a Scene is immutable, so a statement that fails (or a
 render that fails) leaves everything as it was. Ctrl-C during a render
 stops it between ray chunks and undoes the input that started it (a
-`size 2048x2048` that takes too long stays out), and says so. Renders run in the foreground, so KeyboardInterrupt arrives where it
-should; progress comes from `render_scene`'s callback. Parameters are
-runtime arguments of the compiled kernel, so `a := 0.2`, a new camera or a
-new size re-renders without compiling anything.
+`size 2048x2048` that takes too long stays out), and says so. Renders run
+in the foreground, so KeyboardInterrupt arrives where it should; progress
+comes from `render_scene`'s callback. Parameters are runtime arguments of
+the compiled kernel, so `a := 0.2`, a new camera or a new size re-renders
+without compiling anything.
 """
 
 from __future__ import annotations
