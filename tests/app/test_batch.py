@@ -147,3 +147,15 @@ def test_dask_returns_a_scene_error_as_an_fsurf_error(cluster):
     address, _ = cluster
     with pytest.raises(FsurfError, match="unknown function 'sinn'"):
         list(batch.run([batch.Task("sinn(x) = y", source="bad.fsurf")], scheduler=address))
+
+
+@needs_dask
+def test_warmup_reaches_every_worker(cluster):
+    from fsurf.app import warmup
+
+    address, client = cluster
+    names = {entry.name for entry in warmup.entries()}
+    done = warmup.warm_cluster(address)
+    assert set(done) == set(client.scheduler_info()["workers"]) and done
+    for warmed in done.values():
+        assert {w.name for w in warmed} >= names and all(w.seconds >= 0 for w in warmed)
