@@ -2,7 +2,7 @@
 
 Kept beside the grammar (`grammar/fsurf.lark`) and built from the language's
 own tables (fsurf.lang.words: `BUILTIN_FUNCTIONS`, `KEYWORDS`, `CONSTANTS`,
-`METHODS`, `SETTINGS_KEYS`), so a function or keyword added to the language is coloured
+`METHODS`, `VIEWS`, `SETTINGS_KEYS`), so a function or keyword added to the language is coloured
 without touching this file. Like the grammar, it treats a keyword as a
 keyword only at the start of a statement (`size 64` is a setting, `sizes`
 and `x = size` are names), and a line that starts with ':' as a REPL command.
@@ -26,6 +26,7 @@ from fsurf.lang.words import (
     METHODS,
     ORBIT_KEYS,
     SETTINGS_KEYS,
+    VIEWS,
 )
 
 _SETTING_WORDS = tuple(k for k in KEYWORDS if k != "none")  # `none` only follows `bounds`
@@ -51,6 +52,10 @@ class FsurfLexer(RegexLexer):
             (_START + r"(save)([ \t]+)([^;#\n\"']+)", bygroups(Punctuation, Whitespace, Keyword, Whitespace, String)),
             (
                 words(METHODS, prefix=_START + r"(method)([ \t]+)", suffix=r"\b"),
+                bygroups(Punctuation, Whitespace, Keyword, Whitespace, Name.Constant),
+            ),
+            (
+                words(VIEWS, prefix=_START + r"(view)([ \t]+)", suffix=r"\b"),
                 bygroups(Punctuation, Whitespace, Keyword, Whitespace, Name.Constant),
             ),
             (_START + r"(bounds)([ \t]+)(none)\b", bygroups(Punctuation, Whitespace, Keyword, Whitespace, Keyword)),

@@ -318,6 +318,7 @@ def test_highlighting_follows_the_parser_tables():
     assert kinds("g(u) := u")[0] == ("Name.Function", "g")
     assert kinds("1e-3 e")[0] == ("Literal.Number", "1e-3") and kinds("1e-3 e")[1] == ("Name.Constant", "e")
     assert kinds(":save out.png")[0] == ("Keyword.Pseudo", ":save")
+    assert kinds("view fit") == [("Keyword", "view"), ("Name.Constant", "fit")]
     assert not any("Error" in k for k, _ in kinds('@ $ x ` "unclosed'))
 
 
