@@ -9,23 +9,29 @@ runs many renders; below it, each stage knows nothing of the others.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
-from fsurf.fourier.spec import resolve_boxes
-from fsurf.kernels.surface import Kernel, compile_surface, generate_source
-from fsurf.lang.statements import Env
-from fsurf.march.marcher import choose
-from fsurf.scene import UNSET, Scene, override, scene_from_text
-from fsurf.shade import edge_pixels, hit_normals, shade
+from fsurf.jitcache import prepare
 from fsurf.version import __version__
+
+if TYPE_CHECKING:
+    from fsurf.kernels.surface import Kernel
+    from fsurf.lang.statements import Env
+    from fsurf.scene import Scene
+
+# The stages (the parser and sympy, numba's kernels, the marchers, the shader) are imported by the
+# functions that use them, so that `import fsurf` costs NumPy alone and each render loads only what it needs.
+_UNSET = object()  # a keyword argument that was not given (None means something: unbounded, no background)
 
 
 @dataclass
@@ -35,9 +41,11 @@ class Render:
     depth: distance from the eye along the unit ray to the first hit, inf for
     none; position and normal (∇F/|∇F|): NaN where nothing was hit; rgba:
     float32 linear colour with premultiplied alpha, alpha 0 where nothing was
-    hit; origins and directions: the rays used; stats: evaluations per ray,
-    timings and what the kernel cache did. `position` is computed when first
-    read: only EXR files and callers use it, and it is (H, W, 3) doubles.
+    hit (with `view evals`, the evaluations per pixel as a heat map); origins
+    and directions: the rays used; evals: point evaluations per pixel; stats:
+    evaluations per ray, timings and what the kernel cache did. `position` is
+    computed when first read: only EXR files and callers use it, and it is
+    (H, W, 3) doubles. Shown in a notebook, a Render is its image.
     """
 
     depth: np.ndarray
@@ -48,6 +56,8 @@ class Render:
     stats: dict
     scene: Scene
     kernel: Kernel
+    evals: np.ndarray | None = None  # (H, W) point evaluations per pixel, over all its samples
+    camera: object | None = None  # the camera the rays came from: the scene's, or where `view fit` placed it
 
     @property
     def hit(self) -> np.ndarray:
@@ -65,23 +75,40 @@ class Render:
         s = self.scene
         settings = {"size": f"{s.width}x{s.height}", "method": s.method, "aa": s.aa, "bounds": s.bounds}
         settings.update(s.march_settings().__dict__)
-        return {
+        out = {
             "fsurf:equation": s.equation.text,
             "fsurf:surface": str(self.kernel.expr) + " = 0",
-            "fsurf:camera": s.camera.describe(),
+            "fsurf:camera": (self.camera or s.camera).describe(),
             "fsurf:settings": json.dumps(settings),
             "fsurf:version": __version__,
             "Software": f"fsurf {__version__}",
             "ImageDescription": s.equation.text,
         }
+        if s.view == "evals":
+            from fsurf.shade import heat_legend
+
+            out["fsurf:view"] = f"evals: point evaluations per pixel: {heat_legend(self.stats['evals_per_ray_max'])}"
+        return out
 
     def save(self, path) -> None:
-        """Write the image; the format follows the extension (.exr adds Z, N and P channels)."""
+        """Write the image; the format follows the extension (.exr adds Z, evals, N and P channels)."""
         from fsurf import image
 
         image.write(
-            path, self.rgba, depth=self.depth, normal=self.normal, position=self.position, metadata=self.metadata()
+            path,
+            self.rgba,
+            depth=self.depth,
+            normal=self.normal,
+            position=self.position,
+            evals=self.evals,
+            metadata=self.metadata(),
         )
+
+    def _repr_png_(self) -> bytes:
+        """The image as PNG bytes: what Jupyter shows for a Render that ends a cell."""
+        from fsurf import image
+
+        return image.encode(self.rgba, ".png")
 
 
 def render(
@@ -89,7 +116,7 @@ def render(
     *,
     width: int | None = None,
     height: int | None = None,
-    bounds=UNSET,
+    bounds=_UNSET,
     eye=None,
     look_at=None,
     up=None,
@@ -101,7 +128,7 @@ def render(
     aa: int | None = None,
     front=None,
     back=None,
-    background=UNSET,
+    background=_UNSET,
     settings: dict | None = None,
     env: Env | None = None,
     progress: Callable[[float], None] | None = None,
@@ -114,13 +141,15 @@ def render(
     pairs for a box, None for unbounded. `theta`/`phi`/`distance` select the
     paper's orbit camera.
     """
+    from fsurf.scene import UNSET, Scene, override, scene_from_text
+
     start = time.perf_counter()
     scene = source if isinstance(source, Scene) else scene_from_text(source or "", env)
     scene = override(
         scene,
         width=width,
         height=height,
-        bounds=bounds,
+        bounds=UNSET if bounds is _UNSET else bounds,
         eye=eye,
         look_at=look_at,
         up=up,
@@ -132,7 +161,7 @@ def render(
         aa=aa,
         front=front,
         back=back,
-        background=background,
+        background=UNSET if background is _UNSET else background,
         settings=settings,
     )
     return render_scene(scene, progress=progress, parse_s=time.perf_counter() - start)
@@ -146,6 +175,8 @@ def render_scene(
     `window` (x0, y0, x1, y1) renders only that part of the image (a tile): its
     pixels equal the same pixels of the whole render.
     """
+    from fsurf.shade import edge_pixels, heat, shade
+
     scene.check()
     if window is not None:
         x0, y0, x1, y1 = (int(v) for v in window)
@@ -153,12 +184,8 @@ def render_scene(
             raise FsurfError(f"the window {window} is not inside the {scene.width}x{scene.height} image")
         window = (x0, y0, x1, y1)
     t0 = time.perf_counter()
-    equation = scene.equation
-    expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
-    kernel = compile_surface(expr, equation.parameters, equation.text)
-    t_marcher = time.perf_counter()
-    marcher = choose(scene, expr, kernel)  # compiled once per machine, then loaded from numba's cache
-    marcher_s = time.perf_counter() - t_marcher
+    given = scene
+    scene, kernel, marcher, marcher_s = compiled(scene)  # `view fit` placed the camera of the scene it returns
     compile_s = time.perf_counter() - t0
 
     basis = scene.camera.basis()
@@ -197,12 +224,13 @@ def render_scene(
 
     t2 = time.perf_counter()
     colours = dict(front=scene.front, back=scene.back, background=scene.background)
+    rgba, normal = shade(t, grad, dirs, basis, **colours)  # compiled: one pass over the rays
     hit = np.isfinite(t)
     depth = np.where(hit, t, np.inf)
-    normal = hit_normals(hit, grad)
     selected = edge_pixels(hit, depth, normal, dirs, scene.size())[inner] if adaptive else None
-    origins, dirs, hit, depth, normal, evals = (a[inner] for a in (origins, dirs, hit, depth, normal, evals))
-    rgba = shade(hit, normal, dirs, basis, **colours)
+    origins, dirs, hit, depth, normal, rgba, evals = (
+        a[inner] for a in (origins, dirs, hit, depth, normal, rgba, evals)
+    )
     per_ray = evals.astype(np.int64)  # evaluations per pixel, over all its samples
     if len(passes) > 1:
         # supersample the selected pixels (all of them with adaptive_aa=0): march only their rays,
@@ -218,11 +246,12 @@ def render_scene(
             sub_t, sub_grad, sub_evals = march_pass(sub_origins, sub_dirs, share)
             march_s += time.perf_counter() - t3
             t2 += time.perf_counter() - t3
-            sub_hit = np.isfinite(sub_t)
-            colour_sum += shade(sub_hit, hit_normals(sub_hit, sub_grad), sub_dirs, basis, **colours)
+            colour_sum += shade(sub_t, sub_grad, sub_dirs, basis, **colours)[0]
             per_ray[selected] += sub_evals
             rays_marched += sub_t.size
         rgba[selected] = colour_sum / len(passes)
+    if scene.view == "evals":  # the marcher's work instead of the surface: black (none) to yellow (the most)
+        rgba = heat(per_ray, per_ray.max(), background=scene.background)
     shade_s = time.perf_counter() - t2
 
     in_box = evals > 0
@@ -246,6 +275,8 @@ def render_scene(
         "aa": scene.aa,
     }
     stats["skip_empty"] = marcher.skipper is not None  # empty-space skipping ran (fsurf.march.skip)
+    if marcher.note:
+        stats["note"] = marcher.note
     stats["solver"] = marcher.reason  # "polynomial (degree 4)", or why the scene is marched
     if fallbacks:
         fell = sum(int(f.sum()) for f in fallbacks)
@@ -258,7 +289,67 @@ def render_scene(
     if marcher.interval is not None:
         proven = np.concatenate([c.ravel() for c in certified_hits])
         stats["certified_fraction"] = float(proven.mean()) if proven.size else 1.0
-    return Render(depth, normal, rgba, origins, dirs, stats, scene, kernel)
+    if given.fit:
+        stats["fitted_camera"] = scene.camera.describe()
+    return Render(depth, normal, rgba, origins, dirs, stats, given, kernel, evals=per_ray, camera=scene.camera)
+
+
+def compiled(scene: Scene):
+    """(scene, kernel, marcher, seconds loading the marcher): what rendering `scene` needs, loaded or compiled.
+
+    The kernel comes from memory, the disk cache or sympy and numba; the
+    marcher's compiled entry points and the shader are compiled once per
+    machine (and a first compile says so), then loaded from numba's cache.
+    With `view fit` the returned scene's camera frames the surface.
+    """
+    from fsurf import shade
+    from fsurf.fourier.spec import resolve_boxes
+    from fsurf.kernels.surface import compile_surface
+    from fsurf.march.marcher import choose
+
+    equation = scene.equation
+    expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
+    kernel = compile_surface(expr, equation.parameters, equation.text)
+    if scene.fit:
+        scene = dataclasses.replace(scene, camera=fitted_camera(scene, expr, kernel), fit=False)
+    start = time.perf_counter()
+    marcher = choose(scene, expr, kernel)
+    prepare([*marcher.entries, shade.ENTRY])
+    return scene, kernel, marcher, time.perf_counter() - start
+
+
+def fitted_camera(scene: Scene, expr=None, kernel=None):
+    """Where `view fit` puts the scene's camera: its own direction, up and fov, at the look-at point and
+    distance that make the surface's part inside the bounds fill the image.
+
+    The surface is found as the small cells of the box that interval bounds
+    of F cannot prove empty (fsurf.march.cells); where F has no interval
+    bounds, as the hits of a quick 96x96 render from the camera as it stands.
+    """
+    from fsurf.fourier.spec import resolve_boxes
+    from fsurf.kernels.surface import compile_surface
+    from fsurf.march import cells, skip
+
+    if scene.bounds is None:
+        raise FsurfError("view fit frames the surface inside the bounds: give bounds (e.g. bounds -5:5)")
+    if kernel is None:
+        expr = resolve_boxes(scene.equation.expr, scene.bounds)
+        kernel = compile_surface(expr, scene.equation.parameters, scene.equation.text)
+    params = kernel.parameter_array(scene.env.parameters)
+    try:
+        interval = skip.value_kernel(expr, scene.equation.parameters, scene.equation.text)
+    except FsurfError:
+        interval = None
+    if interval is not None:
+        prepare([cells.ENTRY])
+        lo, hi = cells.surface_cells(interval, params, scene.bounds)
+        points = cells.corners(lo, hi)
+    else:
+        quick = render_scene(dataclasses.replace(scene, width=96, height=96, aa=1, fit=False, view="shaded"))
+        points = quick.position[quick.hit]
+    if not len(points):
+        raise FsurfError("view fit finds no surface inside the bounds")
+    return cameras.fit(scene.camera, points, scene.width, scene.height)
 
 
 def _grown_window(window, width: int, height: int, border: int):
@@ -298,6 +389,8 @@ def _subpixel_offsets(aa: int) -> list[tuple[float, float]]:
 
 def kernel_source(scene: Scene) -> str:
     """The generated kernel source for the scene's equation (what --show-code and :code print)."""
+    from fsurf.kernels.surface import generate_source
+
     equation = scene.equation
     return generate_source(equation.expr, equation.parameters, equation.text)[0]
 
@@ -307,3 +400,28 @@ def kernels_compiled() -> int:
     from fsurf.kernels import surface
 
     return surface.compile_count
+
+
+def trace_ray(result: Render, x: int, y: int):
+    """The march of pixel (x, y)'s centre ray in `result`, replayed with every sample (fsurf.march.replay).
+
+    The ray, the kernel, the settings and the empty-space pre-pass's narrowing
+    are the render's own. The robust, newton and monotone marchers are
+    replayed as they ran; a polynomial or certified render's ray is replayed
+    with the robust marcher (its `method` says which ran).
+    """
+    from fsurf.march import replay, skip
+
+    scene = dataclasses.replace(result.scene, camera=result.camera or result.scene.camera, fit=False)
+    if not (0 <= x < scene.width and 0 <= y < scene.height):
+        raise FsurfError(f"pixel ({x}, {y}) is outside the {scene.width}x{scene.height} image")
+    params = result.kernel.parameter_array(scene.env.parameters)
+    origin, direction = result.origins[y, x], result.directions[y, x]
+    span = None
+    if result.stats.get("skip_empty") and scene.method == "robust":
+        interval = skip.value_kernel(result.kernel.expr, scene.equation.parameters, scene.equation.text)
+        o, d = origin[None, None], direction[None, None]
+        starts, ends, _ = skip.grid_span(interval, params, o, d, scene, (x, y, x + 1, y + 1))
+        span = (float(starts[0, 0]), float(ends[0, 0]))
+    settings = scene.march_settings()
+    return replay.replay(result.kernel.surface, params, origin, direction, scene.bounds, settings, scene.method, span)

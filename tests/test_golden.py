@@ -136,7 +136,10 @@ def test_golden_image(name, update_golden):
         pytest.skip(f"wrote {golden.relative_to(ROOT)}")
     assert golden.exists(), f"no golden image {golden.relative_to(ROOT)}: run pytest --update-golden"
     got, want = image.read(new), image.read(golden)
-    assert got.channels == want.channels and got.pixels.shape == want.pixels.shape
+    # the golden's own channels, by name: a channel added since (EXR's evals, the marcher's work) is not compared
+    got.pixels = got.pixels[..., [got.channels.index(c) for c in want.channels]]
+    got.channels = list(want.channels)
+    assert got.pixels.shape == want.pixels.shape
     holes = coverage_changes(got.pixels, want.pixels)
     if holes.any():
         fail(name, f"{holes.sum()} pixels hit or miss differently away from silhouettes, e.g. (row, column) "

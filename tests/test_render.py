@@ -97,10 +97,11 @@ def test_exr_still_has_every_channel(tmp_path):
     r = _render(SPHERE, 32)
     r.save(tmp_path / "s.exr")
     got = image.read(tmp_path / "s.exr")
-    assert got.channels == ["R", "G", "B", "A", "Z", "N.x", "N.y", "N.z", "P.x", "P.y", "P.z"]
-    p = got.pixels[..., 8:11]
+    assert got.channels == ["R", "G", "B", "A", "Z", "evals", "N.x", "N.y", "N.z", "P.x", "P.y", "P.z"]
+    p = got.pixels[..., 9:12]
     assert np.allclose(p[r.hit], r.position[r.hit], atol=1e-6)
-    assert np.allclose(got.pixels[..., 5:8][r.hit], r.normal[r.hit], atol=1e-6)
+    assert np.allclose(got.pixels[..., 6:9][r.hit], r.normal[r.hit], atol=1e-6)
+    assert (got.pixels[..., 5] == r.evals).all()
 
 
 def test_stats_print_the_share_supersampled(tmp_path):
@@ -114,3 +115,13 @@ def test_stats_print_the_share_supersampled(tmp_path):
     assert done.returncode == 0, done.stderr
     line = next(line for line in done.stdout.splitlines() if line.startswith("supersampled (2x2): "))
     assert 0 < float(line.split(": ")[1].split("%")[0]) < 50
+
+
+def test_a_render_shows_itself_in_a_notebook(tmp_path):
+    """Jupyter calls _repr_png_ on the last value of a cell: the PNG of the image, as save writes it."""
+    r = fsurf.render("x^2 + y^2 + z^2 = 1", width=24, height=16, bounds=(-2, 2))
+    png = r._repr_png_()
+    assert png.startswith(b"\x89PNG\r\n\x1a\n")
+    (tmp_path / "shown.png").write_bytes(png)
+    r.save(tmp_path / "saved.png")
+    np.testing.assert_array_equal(image.read(tmp_path / "shown.png").pixels, image.read(tmp_path / "saved.png").pixels)

@@ -31,12 +31,12 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from fsurf.fourier.evaluate import BOUND as _FOURIER_BOUND
 from fsurf.fourier.evaluate import fourier_eval
+from fsurf.jitcache import cached_jit
 
-_inline = njit(nogil=True, error_model="numpy", cache=True)  # LLVM inlines them into each kernel
+_inline = cached_jit(nogil=True, error_model="numpy")  # LLVM inlines them into each kernel
 TAU = 2.0 * math.pi
 # libm's worst error in ulps for sinh, cosh, tanh and their inverses (glibc documents 2; measured up to 1.9);
 # the others used here (sin, cos, tan, asin, acos, atan, atan2, exp, log, pow, sqrt) are within one

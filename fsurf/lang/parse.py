@@ -12,8 +12,10 @@ REPL that hits an error simply keeps the old.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import functools
+import io
 import os
 import re
 from fractions import Fraction
@@ -21,11 +23,14 @@ from pathlib import Path
 
 import sympy
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
+from lark import __version__ as lark_version
 from lark.lark import PostLex
 from lark.visitors import Interpreter
 
+from fsurf.atomic import atomic_write
 from fsurf.camera import fov_problem
 from fsurf.errors import FsurfError
+from fsurf.jitcache import cache_file
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting, Sweep
 from fsurf.lang.words import (
     CAMERA_SWEEPS,
@@ -41,6 +46,7 @@ from fsurf.lang.words import (
     ORBIT_KEYS,
     SETTINGS_KEYS,
     SWITCH_KEYS,
+    VIEWS,
     reserved,
 )
 from fsurf.symbols import COORDINATES, Cbrt, parameter
@@ -88,6 +94,7 @@ _USAGE = {
     "fov": "fov 40",
     "orbit": "orbit theta=30, phi=20, distance=20",
     "method": "method " + " | ".join(METHODS),
+    "view": "view " + " | ".join(VIEWS),
     "front": 'front gold  or  front "#ffcc00"  or  front 1, 0.8, 0',
     "back": 'back gold  or  back "#ffcc00"  or  back 1, 0.8, 0',
     "background": 'background white  or  background "#202020"',
@@ -166,14 +173,27 @@ def _grammar_path() -> Path:
 
 @functools.cache
 def _parser() -> Lark:
-    return Lark(
-        _grammar_path().read_text(encoding="utf-8"),
-        parser="lalr",
-        lexer="contextual",
-        postlex=_ParenNewlines(),
-        propagate_positions=True,
-        maybe_placeholders=False,
-    )
+    """lark's LALR parser for the grammar, its tables read from the cache folder when they are there.
+
+    Building the tables costs a new process a few tenths of a second; the
+    file is named by the grammar, the options and lark's and Python's versions,
+    so any change to them builds and writes it afresh (atomically).
+    """
+    grammar = _grammar_path().read_text(encoding="utf-8")
+    options = dict(parser="lalr", lexer="contextual", propagate_positions=True, maybe_placeholders=False)
+    path = cache_file("grammar", f"{grammar}{sorted(options.items())}lark {lark_version}", ".lark")
+    try:
+        with open(path, "rb") as file:
+            return Lark.load(file)  # the tables, the options and the postlexer (by its name)
+    except Exception:  # missing, damaged or unreadable: build the tables
+        pass
+    parser = Lark(grammar, postlex=_ParenNewlines(), **options)
+    tables = io.BytesIO()
+    parser.save(tables)
+    with contextlib.suppress(OSError, FsurfError):  # a read-only cache folder costs the next process the build
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, tables.getvalue(), sync=False)
+    return parser
 
 
 # ---- syntax errors -----------------------------------------------------------
@@ -480,6 +500,13 @@ class _Builder(Interpreter):
         if str(name) not in METHODS:
             hint = _did_you_mean(str(name), METHODS) or f" (choose {', '.join(METHODS)})"
             raise self.fail(f"unknown method '{name}'{hint}", name)
+        return self._setting(tree, str(name))
+
+    def view(self, tree):
+        name = tree.children[1]
+        if str(name) not in VIEWS:
+            hint = _did_you_mean(str(name), VIEWS) or f" (choose {', '.join(VIEWS)})"
+            raise self.fail(f"unknown view '{name}'{hint}", name)
         return self._setting(tree, str(name))
 
     def front(self, tree):
