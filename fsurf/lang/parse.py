@@ -23,6 +23,8 @@ import sympy
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 from lark.lark import PostLex
 from lark.visitors import Interpreter
+from sympy.core.add import _addsort
+from sympy.core.mul import _mulsort
 
 from fsurf.camera import fov_problem
 from fsurf.errors import FsurfError
@@ -112,12 +114,131 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
         tree = _parser().parse(text)
     except UnexpectedInput as err:
         raise _syntax_error(err, text, source) from None
+    _check_nesting(tree, text, source)
     builder = _Builder(text, env, source)
     statements = [builder.visit(statement) for statement in tree.children]
     return statements, builder.env
 
 
 # ---- the parser ------------------------------------------------------------
+
+MAX_NESTING = 100  # calls, powers, signs and brackets inside one another: deeper is refused, in one sentence
+MAX_DEPTH = MAX_NESTING + 10  # sympy levels, which definitions can stack up: sympy.diff recurses about 7 frames a level
+MAX_SIZE = 200_000  # sympy nodes, written out as a tree: what definitions that reuse an argument can grow to
+_NESTING = frozenset({"sum", "product", "neg", "plus", "pow", "call", "fourier", "group"})  # the tree nodes that nest
+
+
+_AXIS = {c: i for i, c in enumerate(COORDINATES)}
+_SHAPES: dict[tuple[int, int, int], tuple] = {}  # x^i y^j z^k → its powers, in the order sympy sorts a Mul's args
+_MONOMIALS: dict[sympy.Expr, tuple] = {}  # x^i y^j z^k as a sympy expression → its powers (those _SHAPES made)
+
+
+def _monomial(factors: list) -> sympy.Expr | None:
+    """sympy.Mul(*factors) built directly when the factors are numbers and powers of x, y, z; else None.
+
+    The term of a pasted polynomial (3*x^2*y^4*z) is this, and sympy's
+    general Mul spends most of a long polynomial's parse time finding out so.
+    The result is the same canonical Mul (tests/lang/test_parse.py checks it).
+    """
+    p, q = 1, 1  # the coefficient p/q
+    exponents = [0, 0, 0]
+    for factor in factors:
+        if factor.is_Rational:
+            p, q = p * factor.p, q * factor.q
+        elif factor in _AXIS:
+            exponents[_AXIS[factor]] += 1
+        elif factor.is_Pow and factor.base in _AXIS and factor.exp.is_Integer and factor.exp.p > 0:
+            exponents[_AXIS[factor.base]] += int(factor.exp.p)
+        else:
+            return None
+    coefficient = sympy.Integer(p) if q == 1 else sympy.Rational(p, q)
+    if p == 0 or not any(exponents):
+        return coefficient
+    shape = tuple(exponents)
+    parts = _SHAPES.get(shape)
+    if parts is None:
+        parts = [c if n == 1 else sympy.Pow(c, n) for c, n in zip(COORDINATES, shape, strict=True) if n]
+        _mulsort(parts)
+        parts = tuple(parts)
+        if len(_SHAPES) < 100_000:
+            _SHAPES[shape] = parts
+            _MONOMIALS[parts[0] if len(parts) == 1 else sympy.Mul._from_args(parts)] = parts
+    if coefficient == 1:
+        return parts[0] if len(parts) == 1 else sympy.Mul._from_args(parts)
+    return sympy.Mul._from_args((coefficient, *parts))
+
+
+def _polynomial_sum(terms: list) -> sympy.Expr:
+    """sympy.Add(*terms), with like terms combined here when every term is a number times x^i y^j z^k.
+
+    A pasted polynomial is such a sum; sympy's general Add spends most of its
+    time on what that case does not need. The result is the same canonical
+    Add (tests/lang/test_parse.py checks it); any other sum goes to sympy.
+    """
+    combined: dict = {}  # x^i y^j z^k (1 for the constant) → its coefficient, as (p, q)
+    for term in terms:
+        if term.is_Rational:
+            coefficient, rest = term, sympy.S.One
+        else:
+            coefficient, rest = term.as_coeff_Mul()
+            if rest not in _MONOMIALS or not coefficient.is_Rational:
+                return sympy.Add(*terms)
+        p, q = combined.get(rest, (0, 1))
+        combined[rest] = (p * coefficient.q + coefficient.p * q, q * coefficient.q)
+    constant = sympy.S.Zero
+    out = []
+    for rest, (p, q) in combined.items():
+        coefficient = sympy.Rational(p, q)
+        if rest is sympy.S.One:
+            constant = coefficient
+        elif coefficient == 1:
+            out.append(rest)
+        elif coefficient != 0:
+            out.append(sympy.Mul._from_args((coefficient, *_MONOMIALS[rest])))
+    _addsort(out)
+    if constant != 0:
+        out.insert(0, constant)
+    if len(out) < 2:
+        return out[0] if out else sympy.S.Zero
+    return sympy.Add._from_args(out)
+
+
+def _measure(expr: sympy.Basic, known: dict) -> tuple[int, int]:
+    """(the number of nodes of `expr` written out as a tree, its depth); `known` remembers shared parts."""
+    stack = [expr]
+    while stack:
+        node = stack[-1]
+        if node in known:
+            stack.pop()
+            continue
+        pending = [a for a in node.args if a not in known]
+        if pending:
+            stack.extend(pending)
+            continue
+        stack.pop()
+        parts = [known[a] for a in node.args]
+        known[node] = (1 + sum(p[0] for p in parts), 1 + max((p[1] for p in parts), default=0))
+    return known[expr]
+
+
+def _check_nesting(tree: Tree, text: str, source: str) -> None:
+    """Refuse expressions nested deeper than MAX_NESTING, before anything recursive walks them.
+
+    The walk keeps its own stack, so ten thousand `sin(` are refused as
+    quickly as three; sums and products are flat, so their length never counts.
+    """
+    stack = [(child, 0) for child in tree.children if isinstance(child, Tree)]
+    while stack:
+        node, depth = stack.pop()
+        depth += node.data in _NESTING
+        if depth > MAX_NESTING:
+            message = (
+                f"this nests deeper than {MAX_NESTING} levels (calls, powers, signs and brackets inside one "
+                f"another), the most fsurf takes"
+            )
+            line, column = _position(node)
+            raise FsurfError(message, text=text, line=line, column=column, source=source)
+        stack.extend((child, depth) for child in node.children if isinstance(child, Tree))
 
 
 class _ParenNewlines(PostLex):
@@ -152,7 +273,6 @@ def _parser() -> Lark:
         parser="lalr",
         lexer="contextual",
         postlex=_ParenNewlines(),
-        propagate_positions=True,
         maybe_placeholders=False,
     )
 
@@ -322,9 +442,29 @@ def _hex_colour(text: str) -> tuple[float, float, float] | None:
 
 
 def _position(at) -> tuple[int, int]:
-    if isinstance(at, Token):
-        return at.line, at.column
-    return at.meta.line, at.meta.column
+    """(line, column) where a token or a tree starts: its first token's (the tree keeps the tokens at its edges)."""
+    token = _edge_token(at, 0)
+    return token.line, token.column
+
+
+def _extent(tree: Tree) -> tuple[int, int]:
+    """The offsets in the text where a tree starts and ends."""
+    return _edge_token(tree, 0).start_pos, _edge_token(tree, -1).end_pos
+
+
+def _edge_token(at, end: int) -> Token:
+    """The first (end 0) or last (end -1) token of a tree, found without recursion."""
+    while not isinstance(at, Token):
+        at = at.children[end]
+    return at
+
+
+_BRACKETS = frozenset({"LPAR", "RPAR"})
+
+
+def _inner(tree: Tree) -> list:
+    """A tree's children less the brackets it keeps for its positions."""
+    return [c for c in tree.children if not (isinstance(c, Token) and c.type in _BRACKETS)]
 
 
 def _plural(n: int) -> str:
@@ -340,6 +480,8 @@ class _Builder(Interpreter):
     def __init__(self, text: str, env: Env, source: str):
         self.text, self.env, self.source = text, env, source
         self.scope: dict[str, sympy.Symbol] = {}  # function arguments in a body
+        self._sizes: dict = {}  # sympy expression → (tree size, depth), for _check_size
+        self._powers: dict = {}  # (base, exponent) → base^exponent: a long polynomial repeats a few
 
     def fail(self, message: str, at) -> FsurfError:
         line, column = _position(at)
@@ -355,11 +497,15 @@ class _Builder(Interpreter):
                 hint = f"{self._unknown_name(name)} (to define it, write {name} := ...)"
                 raise self.fail(hint, lhs)
         sides = self.visit_children(tree)
-        expr = sides[0] if len(sides) == 1 else sympy.Add(sides[0], -sides[1])
+        if len(sides) == 1:
+            expr = sides[0]
+        else:  # lhs - rhs, term by term: a long polynomial stays on _polynomial_sum's fast path
+            expr = _polynomial_sum([*sympy.Add.make_args(sides[0]), *(-t for t in sympy.Add.make_args(sides[1]))])
         self._check_finite(expr, tree)
         if not expr.free_symbols & set(COORDINATES):
             raise self.fail("the equation has no x, y or z, so it defines no surface", tree)
-        text = self.text[tree.meta.start_pos : tree.meta.end_pos].strip()
+        start, end = _extent(tree)
+        text = self.text[start:end].strip()
         return Equation(expr, text, *_position(tree))
 
     def definition(self, tree):
@@ -371,9 +517,9 @@ class _Builder(Interpreter):
             kind = "expression" if value.free_symbols else "parameter"
             if kind == "parameter":
                 value = self._real(value, rhs)
-        elif lhs.data == "call" and all(a.data == "name" for a in lhs.children[1:]):
+        elif lhs.data == "call" and all(a.data == "name" for a in _inner(lhs)[1:]):
             name = self._definable(lhs.children[0])
-            args = [a.children[0] for a in lhs.children[1:]]
+            args = [a.children[0] for a in _inner(lhs)[1:]]
             for i, arg in enumerate(args):
                 if str(arg) in FUNCTIONS or str(arg) in CONSTANTS:
                     raise self.fail(f"'{arg}' is built in and cannot be an argument name", arg)
@@ -522,7 +668,7 @@ class _Builder(Interpreter):
             raise self.fail("animate needs something to sweep, as in: animate a from 0 to 1, frames 60", tree)
         frames = int(given.get("frames", DEFAULT_FRAMES))
         fps = given.get("fps", DEFAULT_FPS)
-        return Animate(tuple(sweeps.values()), frames, fps, *_position(tree), tree.meta.end_pos)
+        return Animate(tuple(sweeps.values()), frames, fps, *_position(tree), _extent(tree)[1])
 
     def animate_sweep(self, tree):
         name, _, start, _, end, *ease = tree.children
@@ -576,7 +722,10 @@ class _Builder(Interpreter):
 
     def number(self, tree):
         token = tree.children[0]
-        value = _fraction(str(token))
+        text = str(token)
+        if text.isdigit() and len(text) < 100:  # the common case, fast: a long polynomial is mostly these
+            return sympy.Integer(int(text))
+        value = _fraction(text)
         if value is None:
             raise self.fail(f"the number {token} is out of range", token)
         return sympy.Rational(value.numerator, value.denominator)
@@ -584,34 +733,50 @@ class _Builder(Interpreter):
     def name(self, tree):
         return self._value_of(tree.children[0])
 
-    def add(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Add(a, b)
+    def sum(self, tree):
+        """a + b - c + ...: one sympy.Add of all the terms (pairwise Adds would cost time quadratic in their number)."""
+        terms, sign = [], 1
+        for child in tree.children:
+            if isinstance(child, Token):
+                sign = -1 if child.type == "MINUS" else 1
+            else:
+                term = self.visit(child)
+                terms.append(-term if sign < 0 else term)
+        return _polynomial_sum(terms)
 
-    def sub(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Add(a, -b)
-
-    def mul(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Mul(a, b)
-
-    def div(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Mul(a, sympy.Pow(b, -1))
+    def product(self, tree):
+        """a * b / c d ...: one sympy.Mul of all the factors, a divisor as its power -1."""
+        factors, divide = [], False
+        for child in tree.children:
+            if isinstance(child, Token):
+                divide = child.type == "SLASH"
+            else:
+                factor = self.visit(child)
+                factors.append(sympy.Pow(factor, -1) if divide else factor)
+                divide = False
+        return _monomial(factors) or sympy.Mul(*factors)
 
     def neg(self, tree):
-        (a,) = self.visit_children(tree)
-        return -a
+        return -self.visit(tree.children[-1])
+
+    def plus(self, tree):
+        return self.visit(tree.children[-1])
+
+    def group(self, tree):
+        return self.visit(tree.children[1])
 
     def pow(self, tree):
         base, exponent = self.visit_children(tree)
+        known = self._powers.get((base, exponent))
+        if known is not None:
+            return known
         if base.is_Number and exponent.is_Number and abs(exponent) > _MAX_POWER:
             raise self.fail("this power is too large to compute exactly", tree)
-        return sympy.Pow(base, exponent)
+        value = self._powers[base, exponent] = sympy.Pow(base, exponent)
+        return value
 
     def call(self, tree):
-        token, *arg_trees = tree.children
+        token, *arg_trees = _inner(tree)
         name = str(token)
         if self._is_value(name):  # a(x+1): implicit multiplication
             if len(arg_trees) != 1:
@@ -621,7 +786,9 @@ class _Builder(Interpreter):
             params, body = self.env.functions[name]
             self._check_count(name, len(params), len(params), len(arg_trees), tree)
             args = [self.visit(a) for a in arg_trees]
-            return body.xreplace({sympy.Symbol(p, real=True): a for p, a in zip(params, args, strict=True)})
+            value = body.xreplace({sympy.Symbol(p, real=True): a for p, a in zip(params, args, strict=True)})
+            self._check_size(value, tree)
+            return value
         if name in FUNCTIONS:
             (lo, hi), build = FUNCTIONS[name], _BUILDERS[name]
             self._check_count(name, lo, hi, len(arg_trees), tree)
@@ -634,7 +801,7 @@ class _Builder(Interpreter):
     def fourier(self, tree):
         from fsurf.fourier import files, spec  # numpy loads only when a fourier term appears
 
-        _, file_token, *items = tree.children
+        _, file_token, *items = _inner(tree)
         path = str(file_token)[1:-1] if file_token.type == "STRING" else str(file_token)
         if not path.strip():
             raise self.fail(f"fourier needs a file name, written like: {_FOURIER_USAGE}", file_token)
@@ -657,7 +824,7 @@ class _Builder(Interpreter):
                     raise self.fail("a range here must follow box=, as in box=-1:1, -1:1, 0:2", item)
                 given["box"][1].append(item)
                 continue
-            key, *value = item.children
+            key, *value = _inner(item)
             if str(key) not in OPTIONS:
                 hint = _did_you_mean(str(key), OPTIONS) or f" (choose {', '.join(OPTIONS)})"
                 raise self.fail(f"unknown fourier option '{key}'{hint}", key)
@@ -761,6 +928,25 @@ class _Builder(Interpreter):
         if users:
             raise self.fail(f"'{name}' is a parameter used by '{users[0]}', so it must stay a constant", at)
 
+    def _check_size(self, expr: sympy.Expr, at) -> None:
+        """Refuse what definitions expand into too large or too deep a tree for sympy (and the compiler) to walk.
+
+        A function that uses its argument twice, applied to itself, doubles
+        the expression each time: sympy shares the parts, but everything after
+        it walks them as a tree. Sizes are counted over shared parts once
+        (remembered across the statement), without recursion.
+        """
+        size, depth = _measure(expr, self._sizes)
+        if depth > MAX_DEPTH:
+            raise self.fail(
+                f"through its definitions this nests deeper than {MAX_DEPTH} levels, the most fsurf compiles", at
+            )
+        if size > MAX_SIZE:
+            raise self.fail(
+                f"through its definitions this expands to more than {MAX_SIZE:,} operations, more than fsurf compiles",
+                at,
+            )
+
     def _check_count(self, name: str, lo: int, hi: int | None, got: int, at):
         if lo <= got and (hi is None or got <= hi):
             return
@@ -773,6 +959,7 @@ class _Builder(Interpreter):
         raise self.fail(f"{name} takes {wanted}, got {got}", at)
 
     def _check_finite(self, expr: sympy.Expr, at):
+        self._check_size(expr, at)
         if expr.has(sympy.zoo, sympy.oo, -sympy.oo, sympy.nan):
             raise self.fail("this is infinite or undefined (a division by zero?)", at)
 

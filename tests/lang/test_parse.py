@@ -554,7 +554,7 @@ def test_every_alias_has_one_method():
     grammar = (ROOT / "grammar" / "fsurf.lark").read_text()
     rules = "\n".join(line.split("//")[0] for line in grammar.splitlines())
     aliases = set(re.findall(r"->\s*(\w+)", rules))
-    assert {"equation", "definition", "size", "call", "mul", "pow"} <= aliases
+    assert {"equation", "definition", "size", "call", "sum", "product", "pow"} <= aliases
     for alias in aliases:
         assert callable(getattr(_Builder, alias, None)), alias
         assert alias in _Builder.__dict__, alias
