@@ -3,16 +3,19 @@
 numba cannot cache functions made with `exec`, so generated source is written
 to the cache folder under a name made from the hash of its code and imported
 from there: the same source in a new process finds numba's cache beside the
-file and loads in milliseconds. Header lines that only describe the scene
-(the equation as typed, parameter names) are left out of the hash, so two
-equations that compile to the same code share one entry; the hashes of the
-modules a kernel calls (inclusion functions, the fourier evaluator) stay in.
+file and loads in milliseconds. Comment lines (the equation as typed,
+parameter names, notes) are left out of the hash, so two equations that
+compile to the same code share one entry, and a comment can never stand for
+code: the hash is of every line Python runs. The comment lines that name the
+modules a kernel calls (their source hashes: inclusion functions, the fourier
+evaluator) and the kernel format stay in.
 """
 
 from __future__ import annotations
 
 import hashlib
 import importlib.util
+import re
 import sys
 import threading
 from pathlib import Path
@@ -24,15 +27,21 @@ from fsurf.jitcache import cache_dir
 _lock = threading.RLock()
 _modules: dict[str, object] = {}
 
-# Header lines that describe the scene rather than the code: two equations that
-# compile to the same code (the same data file by another path, other parameter
-# names) share one cache entry. The hashes of the modules a kernel calls stay in.
-DESCRIPTIVE = ("# equation:", "# F(x, y, z):", "# compiled:", "# parameters:", "# fourier:", "# degree:")
+# Comment lines that are part of what a kernel is: the source hashes of the modules it calls, its format.
+KEYED = ("# evaluator:", "# inclusion functions:", "# kernel format")
+_LINES = re.compile(r"\r\n|\r|\n")  # exactly the line breaks Python's tokenizer knows
 
 
 def code_of(source: str) -> str:
-    """The generated source less its descriptive header lines: what names its cache entry."""
-    return "\n".join(line for line in source.splitlines() if not line.startswith(DESCRIPTIVE))
+    """The generated source less its comment lines (but KEYED): what names its cache entry.
+
+    Lines are split where Python splits them, so every line Python runs is
+    in the hash, and a line left out starts with '#' for Python too (generated
+    code has no strings that span lines): only comments are ever left out.
+    """
+    return "\n".join(
+        line for line in _LINES.split(source) if not line.lstrip(" \t\f").startswith("#") or line.startswith(KEYED)
+    )
 
 
 def digest(source: str) -> str:
@@ -47,7 +56,7 @@ def _write_source(folder: Path, path: Path, source: str) -> None:
     its header describes: rewriting it would make numba compile it again.
     """
     try:
-        if path.exists() and code_of(path.read_text()) == code_of(source):
+        if path.exists() and code_of(path.read_text(encoding="utf-8", errors="replace")) == code_of(source):
             return
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -142,7 +142,7 @@ def compile_interval(expr: sympy.Expr, parameters: tuple[str, ...] = (), equatio
 
 def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), equation: str = "") -> str:
     """The interval kernel's source: bounds of F, Fx, Fy, Fz over a box."""
-    from fsurf.kernels.surface import common_parts
+    from fsurf.kernels.surface import comment, common_parts, source_names
 
     # the same fourier calls, in the same order, as the point kernel: they share `p`
     calls, temps, (f, fx, fy, fz), names = common_parts(expr, grad, parameters)
@@ -167,8 +167,8 @@ def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), eq
         ]
     lines = [
         "# fsurf interval kernel: generated, do not edit.",
-        f"# equation:   {equation or expr}",
-        f"# F(x, y, z): {sympy.sstr(expr)}",
+        *comment("equation", equation or sympy.sstr(expr)),
+        *comment("F(x, y, z)", sympy.sstr(expr)),
         "# every value is an interval (lo, hi) that contains F (and its gradient) over the box",
         f"# inclusion functions: fsurf/kernels/inclusion.py {inclusion.SOURCE_HASH}",
         "import math",
@@ -182,7 +182,7 @@ def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), eq
         "def interval(xlo, xhi, ylo, yhi, zlo, zhi, p):",
         '    """Bounds of F, dF/dx, dF/dy, dF/dz over the box [xlo, xhi] × [ylo, yhi] × [zlo, zhi]."""',
         "    x, y, z = (xlo, xhi), (ylo, yhi), (zlo, zhi)",
-        *[f"    {n} = point(p[{i}])" for i, n in enumerate(parameters)],
+        *[f"    {source_names(parameters)[n]} = point(p[{i}])" for i, n in enumerate(parameters)],
         *body,
         f"    f = {results[0]}",
         *jump_lines,

@@ -189,10 +189,10 @@ def generate_source(expr, terms, parameters: tuple[str, ...] = (), equation: str
         helpers += ['@njit(inline="always", error_model="numpy")', surface.HELPERS[name], ""]
     header = [
         "# fsurf polynomial kernel: generated, do not edit.",
-        f"# equation:   {equation or expr}",
-        f"# F(x, y, z): {sympy.sstr(expr)}",
+        *surface.comment("equation", equation or sympy.sstr(expr)),
+        *surface.comment("F(x, y, z)", sympy.sstr(expr)),
         f"# degree:     {degree}, {len(terms)} monomials",
-        f"# parameters: {', '.join(f'{n} = p[{i}]' for i, n in enumerate(parameters)) or 'none'}",
+        *surface.parameter_comment(parameters),
         f"# operations: {operations}",
         f"# kernel format {surface.KERNEL_FORMAT}",
         "import math",

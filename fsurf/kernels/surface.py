@@ -21,6 +21,8 @@ once per distinct term and point, so new data never recompiles a kernel.
 from __future__ import annotations
 
 import functools
+import keyword
+import re
 import threading
 import time
 from dataclasses import dataclass, replace
@@ -322,6 +324,68 @@ def _evaluator_hash() -> str:
     return SOURCE_HASH
 
 
+# --- user text and names in generated source ------------------------------------------
+
+
+def comment(label: str, text: str) -> list[str]:
+    """`text` as comment lines `# label: text`, every line of it commented, nothing in it able to run.
+
+    User text (the equation as typed, a data file's name) reaches generated
+    source only through here: it is split at every line break Python or
+    anyone else knows (a lone carriage return ends a line for Python), each
+    piece is commented, and characters that are not printable are written as
+    their escapes, so no line of it can ever be code.
+    """
+    lines = str(text).splitlines() or [""]
+    head = f"# {label + ':':<12}"
+    pad = "#" + " " * (len(head) - 1)
+    return [(head if i == 0 else pad) + _printable(line) for i, line in enumerate(lines)]
+
+
+def _printable(line: str) -> str:
+    return "".join(ch if ch.isprintable() else ascii(ch)[1:-1] for ch in line).rstrip()
+
+
+# Names the generated code uses itself; a parameter called one of these gets another name in the source.
+GENERATED_NAMES = frozenset(
+    {"x", "y", "z", "p", "c", "f", "fx", "fy", "fz", "math", "njit", "surface", "interval", "along_ray", "fourier_eval"}
+    | set(HELPERS)
+)
+_GENERATED_PATTERN = re.compile(r"t\d+|q_*\d+[xyz]?|p_\d+|_.*")  # cse's temporaries, fourier values, renamed parameters
+
+
+def source_names(parameters: tuple[str, ...]) -> dict[str, str]:
+    """Each parameter's name in generated source: itself when that is a plain, free identifier, else p_<i>.
+
+    The language's names are identifiers, but they may be Python keywords
+    (`lambda := 0.3`), builtins the code calls (`float`, `abs`) or names the
+    generated code uses itself (`p`, `math`, `t0`): those are renamed, so a
+    parameter's name can never change what the code does.
+    """
+    import builtins
+
+    from fsurf.kernels import inclusion
+
+    taken = GENERATED_NAMES | set(dir(builtins)) | set(vars(inclusion))
+    out = {}
+    for i, name in enumerate(parameters):
+        plain = name.isidentifier() and name.isascii() and not (keyword.iskeyword(name) or keyword.issoftkeyword(name))
+        if plain and name not in taken and not _GENERATED_PATTERN.fullmatch(name):
+            out[name] = name
+        else:
+            out[name] = f"p_{i}"
+    return out
+
+
+def parameter_comment(parameters: tuple[str, ...], names: dict[str, str] | None = None) -> list[str]:
+    """The header's `# parameters:` line: which slot of p holds each parameter, and its name in the code."""
+    names = names or {}
+    described = [
+        f"{n} = p[{i}]" + (f" (as {names[n]})" if names.get(n, n) != n else "") for i, n in enumerate(parameters)
+    ]
+    return comment("parameters", ", ".join(described) or "none")
+
+
 def count_operations(temps, results) -> int:
     """Arithmetic and function operations in code: the cse temporaries and the results."""
     return int(sum(sympy.count_ops(v) for _, v in temps) + sum(sympy.count_ops(v) for v in results))
@@ -342,7 +406,8 @@ def common_parts(expr: sympy.Expr, grad, parameters: tuple[str, ...]):
     exprs, calls = fourier_spec.extract([expr, *grad], parameters)
     temps, results = sympy.cse(exprs, symbols=sympy.numbered_symbols("t"), order="none")
     names = {c: c.name for c in COORDINATES}
-    names.update({sympy.Symbol(n, real=True): n for n in parameters})
+    in_source = source_names(parameters)
+    names.update({sympy.Symbol(n, real=True): in_source[n] for n in parameters})
     for call in calls:
         names.update(zip(call.symbols, call.names, strict=True))
     return calls, temps, results, names
@@ -372,15 +437,17 @@ def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
     returns = [printer.expr(v) for v in (f, *grad)]
     code = "\n".join(evaluations + body + returns) + "".join(HELPERS[name] for name in printer.helpers)
 
+    in_source = source_names(parameters)
     header = [
         "# fsurf surface kernel: generated, do not edit.",
-        f"# equation:   {equation or expr}",
-        f"# F(x, y, z): {sympy.sstr(expr)}",
-        *([f"# compiled:   {sympy.sstr(compiled)}"] if compiled != expr else []),
-        f"# parameters: {', '.join(f'{n} = p[{i}]' for i, n in enumerate(parameters)) or 'none'}",
+        *comment("equation", equation or sympy.sstr(expr)),
+        *comment("F(x, y, z)", sympy.sstr(expr)),
+        *(comment("compiled", sympy.sstr(compiled)) if compiled != expr else []),
+        *parameter_comment(parameters, in_source),
         *[
-            f"# fourier:    {call.names[0]} = {call.spec.text()}, its data at p[int(p[{slot}])]"
+            line
             for slot, call in zip(slots, calls, strict=True)
+            for line in comment("fourier", f"{call.names[0]} = {call.spec.text()}, its data at p[int(p[{slot}])]")
         ],
         *([f"# evaluator:  fsurf.fourier.evaluate {_evaluator_hash()}"] if calls else []),
         f"# operations: {operations} (F and gradient, after cse; {counts})",
@@ -394,7 +461,7 @@ def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
     helpers = []
     for name in sorted(printer.helpers):
         helpers += ['@njit(inline="always", error_model="numpy")', HELPERS[name], ""]
-    args = [f"    {n} = p[{i}]" for i, n in enumerate(parameters)]
+    args = [f"    {in_source[n]} = p[{i}]" for i, n in enumerate(parameters)]
     function = [
         f'@njit("{SURFACE_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
         "def surface(x, y, z, p):",
@@ -443,7 +510,11 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
                 cached=cached,
                 operations=operations,
             )
-        return _with_data(_loaded[key], expr, terms)
+        kernel = _loaded[key]
+    if (kernel.expr, kernel.parameters, kernel.source) != (expr, parameters, source):
+        # the same code for another equation (other parameter names, another way to write it): its own description
+        kernel = replace(kernel, expr=expr, parameters=parameters, source=source)
+    return _with_data(kernel, expr, terms)
 
 
 @functools.lru_cache(maxsize=256)
