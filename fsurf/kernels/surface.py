@@ -149,6 +149,8 @@ class Printer:
             return f"({self.expr(e.lhs)} {e.rel_op} {self.expr(e.rhs)})"
         if getattr(e, "func", None) in FUNCTIONS:
             return self.call(e)
+        if e.has(sympy.I):
+            raise FsurfError("this equation (or its gradient) is not real: fsurf computes with real numbers only")
         raise FsurfError(f"fsurf cannot compile '{e}': {type(e).__name__} is not supported")
 
     def number(self, e) -> str:

@@ -69,6 +69,7 @@ _BUILDERS = {
     "max": sympy.Max,
     "hypot": lambda a, b: sympy.sqrt(a**2 + b**2),
 }
+_DOMAINS = {"sqrt": "numbers ≥ 0", "log": "numbers > 0", "asin": "-1 to 1", "acos": "-1 to 1"}  # where each is real
 _FOURIER_USAGE = 'fourier("a.npy")  or  fourier(a.npy, box=-1:1, periodic=true)'
 # option → (the FourierSpec field, the words it takes); terms and upsample take whole numbers
 _FOURIER_WORDS = {
@@ -772,7 +773,16 @@ class _Builder(Interpreter):
             return known
         if base.is_Number and exponent.is_Number and abs(exponent) > _MAX_POWER:
             raise self.fail("this power is too large to compute exactly", tree)
-        value = self._powers[base, exponent] = sympy.Pow(base, exponent)
+        if base.is_number and base.is_extended_negative and not exponent.is_number:
+            raise self.fail(
+                f"{self._snippet(tree)} is not real for most values: fsurf computes with real numbers, "
+                "so a negative base needs a whole-number exponent",
+                tree,
+            )
+        value = sympy.Pow(base, exponent)
+        if not (base in _AXIS and exponent.is_Integer):  # x^2, the common case, is real
+            self._check_real(value, tree, base, exponent)
+        self._powers[base, exponent] = value
         return value
 
     def call(self, tree):
@@ -788,11 +798,14 @@ class _Builder(Interpreter):
             args = [self.visit(a) for a in arg_trees]
             value = body.xreplace({sympy.Symbol(p, real=True): a for p, a in zip(params, args, strict=True)})
             self._check_size(value, tree)
+            self._check_real(value, tree)
             return value
         if name in FUNCTIONS:
             (lo, hi), build = FUNCTIONS[name], _BUILDERS[name]
             self._check_count(name, lo, hi, len(arg_trees), tree)
-            return build(*(self.visit(a) for a in arg_trees))
+            value = build(*(self.visit(a) for a in arg_trees))
+            self._check_real(value, tree)
+            return value
         hint = _did_you_mean(name, [*FUNCTIONS, *self.env.functions])
         if not hint and _split(name, self._value_names()):
             raise self.fail(self._unknown_name(name), token)
@@ -962,6 +975,36 @@ class _Builder(Interpreter):
         self._check_size(expr, at)
         if expr.has(sympy.zoo, sympy.oo, -sympy.oo, sympy.nan):
             raise self.fail("this is infinite or undefined (a division by zero?)", at)
+
+    def _snippet(self, tree) -> str:
+        """The text a tree was parsed from, on one line."""
+        start, end = _extent(tree)
+        return " ".join(self.text[start:end].split())
+
+    def _check_real(self, value: sympy.Expr, tree, base=None, exponent=None) -> None:
+        """Refuse what sympy proves is not a real number (sqrt(-1), log(-1), (-8)^(1/3)), in one sentence.
+
+        F is real-valued: a negative number to a fractional power has no real
+        value, so a constant one is an error here (with the real root to type
+        instead) and x^(1/3) at negative x is NaN where it is rendered.
+        """
+        if value.is_finite is False or not (value.is_extended_real is False or value.has(sympy.I)):
+            return
+        what = self._snippet(tree)
+        if base is not None and base.is_Rational and base < 0 and exponent.is_Rational:
+            p, q, b = int(exponent.p), int(exponent.q), -base
+            if q % 2 == 0:
+                raise self.fail(f"{what} is not real: a negative number has no real root of even order", tree)
+            if q == 3:
+                root = f"cbrt({base})" + ("" if p == 1 else f"^{p}")
+            else:
+                root = ("-" if p % 2 else "") + f"{b}^({exponent})"
+            raise self.fail(f"{what} is not real; use {root}", tree)
+        name = str(tree.children[0]) if tree.data == "call" else None
+        domain = f" ({name} takes {_DOMAINS[name]})" if name in _DOMAINS else ""
+        if value.free_symbols:
+            raise self.fail(f"{what} is never real{domain}: fsurf computes with real numbers", tree)
+        raise self.fail(f"{what} is not real{domain}: fsurf computes with real numbers", tree)
 
     def _real(self, expr: sympy.Expr, at) -> float:
         if expr.is_Rational:  # rounded once, exactly (int / int is): repr(float) reads back as itself

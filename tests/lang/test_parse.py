@@ -309,7 +309,7 @@ def test_parameter_in_use_must_stay_constant():
 
 
 def test_parameter_value_must_be_real():
-    assert where("a := sqrt(-1)")[0].startswith("this is not a finite real number")
+    assert where("a := sqrt(-1)")[0].startswith("sqrt(-1) is not real")
     assert where("a := 1e400")[0] == "this number is too large for a double (about 1.8e308 at most)"
     assert parse("a := 7.23588701629865e+303", Env())[0][0].value == 7.23588701629865e303  # near the top too
 
