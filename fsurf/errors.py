@@ -50,9 +50,9 @@ class FsurfError(Exception):
             where = f"{self.source}: "
         out = f"error: {where}{self.message}"
         if self.text is not None and self.line is not None:
-            lines = self.text.splitlines() or [""]
+            lines = self.text.split("\n")  # lines as the parser counts them (splitlines also splits at \f, \v, ...)
             if 1 <= self.line <= len(lines):
-                src = lines[self.line - 1].expandtabs(1)
+                src = "".join(c if c.isprintable() else "?" for c in lines[self.line - 1].rstrip("\r").expandtabs(1))
                 col = max(1, self.column or 1)
                 out += f"\n  {src}\n  {' ' * (col - 1)}^"
         return out

@@ -69,6 +69,7 @@ _BUILDERS = {
     "max": sympy.Max,
     "hypot": lambda a, b: sympy.sqrt(a**2 + b**2),
 }
+_SUPERSCRIPTS = str.maketrans("⁻⁰¹²³⁴⁵⁶⁷⁸⁹", "-0123456789")
 _DOMAINS = {"sqrt": "numbers ≥ 0", "log": "numbers > 0", "asin": "-1 to 1", "acos": "-1 to 1"}  # where each is real
 _FOURIER_USAGE = 'fourier("a.npy")  or  fourier(a.npy, box=-1:1, periodic=true)'
 # option → (the FourierSpec field, the words it takes); terms and upsample take whole numbers
@@ -319,7 +320,7 @@ def _syntax_error(err: UnexpectedInput, text: str, source: str) -> FsurfError:
     """The FsurfError for what lark found wrong, at the offending token."""
     if isinstance(err, UnexpectedCharacters):
         char = text[err.pos_in_stream]
-        message = "unclosed string" if char in "\"'" else f"unexpected character '{char}'"
+        message = "unclosed string" if char in "\"'" else _unexpected_character(char)
         return FsurfError(message, text=text, line=err.line, column=err.column, source=source)
     token = getattr(err, "token", None)
     if not isinstance(err, UnexpectedToken) or token.type == "$END":
@@ -331,6 +332,53 @@ def _syntax_error(err: UnexpectedInput, text: str, source: str) -> FsurfError:
         line, column = token.line, token.column
     message = _syntax_message(err, token, text, line)
     return FsurfError(message, text=text, line=line, column=column, source=source)
+
+
+# Characters people paste that the language does not read as typed (grammar/fsurf.lark lists those it does):
+# what to type instead.
+_PASTED = {
+    "√": "√ is written sqrt(...), as in sqrt(1 - x^2)",
+    "∛": "∛ is written cbrt(...)",
+    "–": "a dash: type - for minus",
+    "—": "a dash: type - for minus",
+    "‐": "a hyphen: type - for minus",
+    "∗": "type * to multiply",
+    "“": 'curly quotes: type plain quotes "..."',
+    "”": 'curly quotes: type plain quotes "..."',
+    "‘": "curly quotes: type plain quotes '...'",
+    "’": "curly quotes: type plain quotes '...'",
+    "≤": "fsurf draws surfaces F = 0: there are no inequalities",
+    "≥": "fsurf draws surfaces F = 0: there are no inequalities",
+    "≠": "fsurf draws surfaces F = 0: there are no inequalities",
+    "<": "fsurf draws surfaces F = 0: there are no inequalities",
+    ">": "fsurf draws surfaces F = 0: there are no inequalities",
+    "∞": "there is no infinity in the language: type a large number",
+    "½": "type 1/2",
+    "¼": "type 1/4",
+    "¾": "type 3/4",
+    "τ": "type tau",
+    "°": "angles in expressions are radians: type pi/180 for a degree",
+}
+
+
+def _unexpected_character(char: str) -> str:
+    """The message for a character the grammar does not take, saying what to type where a person would wonder."""
+    import unicodedata
+
+    shown = char if char.isprintable() else f"U+{ord(char):04X}"
+    if char in _PASTED:
+        return f"unexpected character '{shown}': {_PASTED[char]}"
+    name = unicodedata.name(char, "")
+    if not char.isprintable() or unicodedata.category(char) in ("Zs", "Zl", "Zp", "Cf"):
+        return f"unexpected invisible character {shown}" + (f" ({name.lower()})" if name else "") + ": delete it"
+    if name.startswith("GREEK") and "LETTER" in name:
+        word = name.split("LETTER ", 1)[1].lower()
+        return f"unexpected character '{char}': names are ASCII letters, digits and _ (write {word})"
+    if name.startswith("SUBSCRIPT"):
+        return f"unexpected character '{char}' ({name.lower()}): names are ASCII letters, digits and _"
+    if name.startswith("VULGAR FRACTION"):
+        return f"unexpected character '{char}' ({name.lower()}): type it as a fraction, a/b"
+    return f"unexpected character '{shown}'"
 
 
 def _syntax_message(err: UnexpectedInput, token: Token, text: str, line: int) -> str:
@@ -698,7 +746,7 @@ class _Builder(Interpreter):
         return Sweep(word, lo, hi, self.visit(ease[0]) if ease else "linear", *_position(tree))
 
     def ease(self, tree):
-        words = tree.children[1:]
+        words = [w for w in tree.children[1:] if w.type == "NAME"]
         if not words:
             return "in-out"
         kind = "-".join(str(w) for w in words)
@@ -768,6 +816,8 @@ class _Builder(Interpreter):
 
     def pow(self, tree):
         base, exponent = self.visit_children(tree)
+        if isinstance(exponent, Token):  # x²: superscript digits
+            exponent = sympy.Integer(int(str(exponent).translate(_SUPERSCRIPTS)))
         known = self._powers.get((base, exponent))
         if known is not None:
             return known
@@ -896,7 +946,7 @@ class _Builder(Interpreter):
         return {*self.scope, *_COORDINATES, *CONSTANTS, *env.expressions, *env.parameters}
 
     def _value_of(self, token: Token) -> sympy.Expr:
-        name = str(token)
+        name = "pi" if token.type == "PI" else str(token)
         if name in self.scope:
             return self.scope[name]
         if name in _COORDINATES:

@@ -633,7 +633,7 @@ def test_crlf_line_endings():
         ("x)", "unexpected ')'", 1, 2),
         ("sin(x))", "unexpected ')'", 1, 7),
         ("x $ 2", "unexpected character '$'", 1, 3),
-        ("x = 2 < y", "unexpected character '<'", 1, 7),
+        ("x = 2 < y", "unexpected character '<': fsurf draws surfaces F = 0: there are no inequalities", 1, 7),
         ("x 2", "missing operator before '2'", 1, 3),
         ("sin(x) 2.5", "missing operator before '2.5'", 1, 8),
         ("(x + 1) 3", "missing operator before '3'", 1, 9),
