@@ -68,6 +68,27 @@ def check_folder(path) -> None:
         raise FsurfError(f"cannot write '{path}': folder '{folder}' {problem}")
 
 
+def check_writable(path) -> None:
+    """Refuse, in one sentence and before any work, a path fsurf could not write: its folder missing, not a folder,
+    not writable (read-only disk, permissions), or the path itself a folder.
+
+    The probe is what a write does first: a hidden file beside the target is
+    created and removed again, so what it finds is what the write would find.
+    """
+    path = os.fspath(path)
+    check_folder(path)
+    if os.path.isdir(path):
+        raise FsurfError(f"cannot write '{path}': it is a folder")
+    folder, base = os.path.split(path)
+    probe = os.path.join(folder, f".{base}.{secrets.token_hex(4)}.probe")
+    try:
+        open(probe, "xb").close()
+    except OSError as err:
+        raise FsurfError(f"cannot write '{path}': {describe(err)}") from None
+    with contextlib.suppress(OSError):
+        os.remove(probe)
+
+
 def describe(err: OSError) -> str:
     """An OS error as the few words a user needs."""
     if err.errno in (errno.EACCES, errno.EPERM):

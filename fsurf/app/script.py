@@ -8,9 +8,12 @@ of the scene so far; an error in either points at its statement.
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Callable, Iterator
 
+from fsurf import image
 from fsurf.app import animate
+from fsurf.atomic import check_writable
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
 from fsurf.lang.statements import Animate, Env, Save
@@ -27,6 +30,21 @@ def at_statement(statement, text: str, source: str):
         if err.line is None:
             err.line, err.column = statement.line, statement.column
         raise err.located(text, source) from None
+
+
+def check_output(path) -> None:
+    """Refuse an image path before anything renders: an extension fsurf does not write, a missing folder,
+    a folder that cannot be written. Each is the sentence the write itself would give, minutes earlier."""
+    image.format_of(os.fspath(path))
+    check_writable(path)
+
+
+def check_saves(statements, text: str, source: str) -> None:
+    """Every `save` of a script checked before its first statement runs, each error at its own statement."""
+    for statement in statements:
+        if isinstance(statement, Save):
+            with at_statement(statement, text, source):
+                check_output(statement.path)
 
 
 def play(
@@ -78,6 +96,11 @@ def run_script(
     statements, _ = parse(text, Env(), source=source)
     written, animated = [], []
     frames_to = default_output if default_output and animate.FRAME_NUMBER.search(str(default_output)) else None
+    check_saves(statements, text, source)  # a bad save on line 4 fails before line 1 renders
+    saves = any(isinstance(s, Save) for s in statements)
+    animates = any(isinstance(s, Animate) for s in statements)
+    if default_output is not None and not saves and not frames_to and not animates:
+        check_output(default_output)
 
     def write(path, scene):
         result = render_scene(scene)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fsurf.atomic import atomic_path
+from fsurf.atomic import atomic_path, check_writable
 from fsurf.errors import FsurfError
 from fsurf.fourier.spec import Box
 from fsurf.memory import free_memory, gib
@@ -193,6 +193,13 @@ def grid_axes(box: Box, shape, periodic: bool) -> list[np.ndarray]:
         step = (hi - lo) / (n if periodic else n - 1)
         axes.append(lo + step * np.arange(n, dtype=np.float64))
     return axes
+
+
+def check_output(path) -> None:
+    """Refuse, before any sampling, a path samples cannot be written to: not .npz or .npy, or not writable."""
+    if Path(path).suffix.lower() not in (".npz", ".npy"):
+        raise FsurfError(f"write samples to a .npz (data, box, periodic) or .npy (data only) file, not '{path}'")
+    check_writable(path)
 
 
 def save(path, data: np.ndarray, box: Box, periodic: bool) -> None:

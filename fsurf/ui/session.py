@@ -23,7 +23,6 @@ import os
 import re
 import shlex
 import time
-from pathlib import Path
 
 from fsurf.app.script import play
 from fsurf.errors import FsurfError
@@ -314,13 +313,10 @@ class Session:
         self.screen.line(f"every render is also written to {self.output}" if self.output else "output off")
 
     def _load(self, args: str):
+        from fsurf.lang.scripts import read_script
+
         path = _one_path(args, "a script, e.g. :load scene.fsurf")
-        try:
-            text = Path(path).expanduser().read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            reason = getattr(err, "strerror", None) or "it is not UTF-8 text"
-            raise FsurfError(f"cannot read '{path}': {reason}") from None
-        self._run(text, source=path)
+        self._run(read_script(path), source=path)
 
     def _show(self, args: str):
         for typed in self.definitions.values():
