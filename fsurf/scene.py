@@ -117,6 +117,8 @@ class Scene:
             for axis, (lo, hi) in zip("xyz", self.bounds, strict=True):
                 if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
                     raise FsurfError(f"bounds need min < max, got {lo:g}:{hi:g} for {axis}")
+                if not math.isfinite(hi - lo):
+                    raise FsurfError(f"bounds {lo:g}:{hi:g} span more than a double holds (about 1.8e308)")
         problem = fov_problem(self.camera.fov)
         if problem:
             raise FsurfError(problem)
@@ -125,7 +127,7 @@ class Scene:
     def size(self) -> float:
         """The scene's length scale: the box diagonal, or the eye's distance to what it looks at."""
         if self.bounds is not None:
-            return math.sqrt(sum((hi - lo) ** 2 for lo, hi in self.bounds))
+            return math.hypot(*(hi - lo for lo, hi in self.bounds))  # hypot: no overflow for boxes up to 1e308
         eye = self.camera.basis()[0]
         return max(math.dist(eye, self.camera.look_at), 1e-300)
 

@@ -64,6 +64,21 @@ def _join_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _dash_arguments(argv: list[str]) -> list[str]:
+    """An equation that starts with a minus sign (`-x^2-y^2-z^2=-1`) is an argument, not an option.
+
+    argparse takes anything that starts with '-' for an option; fsurf's only
+    short options are -o and -h, so any other word that starts with one '-'
+    (after the command) is given a leading space, which argparse leaves alone
+    and the language ignores. (Option values are joined first, by _join_values.)
+    """
+    out = list(argv[:1])
+    for arg in argv[1:]:
+        dashed = arg.startswith("-") and not arg.startswith("--") and len(arg) > 1
+        out.append(" " + arg if dashed and not arg.startswith(("-o", "-h")) else arg)
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fsurf", description="Render implicit surfaces typed as equations.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
@@ -166,15 +181,19 @@ def _print_stats(stats: dict, out=sys.stdout) -> None:
 
 
 def _render(args) -> int:
+    from fsurf.app.script import check_output
     from fsurf.lang.parse import parse
     from fsurf.lang.statements import Animate, Env
     from fsurf.render import kernel_source, render_scene
-    from fsurf.scene import scene_from_text
+    from fsurf.scene import Scene
 
     start = time.perf_counter()
-    scene = scene_from_text(args.equation)
-    if any(isinstance(s, Animate) for s in parse(args.equation, Env())[0]):
+    statements, env = parse(args.equation, Env())  # once: a long equation is not parsed twice
+    if any(isinstance(s, Animate) for s in statements):
         raise FsurfError("fsurf render draws one image: put the animate statement in a script for 'fsurf animate'")
+    scene = Scene(env=env)
+    for statement in statements:
+        scene = scene.apply(statement)
     for option, text in _scene_statements(args):  # after the equation's own statements, so they win
         for statement in parse(text, scene.env, source=option)[0]:
             scene = scene.apply(statement)
@@ -186,6 +205,8 @@ def _render(args) -> int:
             return 0
     if not args.output:
         raise FsurfError("say where to write the image with -o FILE (e.g. -o out.png)")
+    scene.check()  # every option, and then the output, before any work: a .bmp fails now, not after the render
+    check_output(args.output)
     if args.tiles is not None:
         return _render_tiled(args)
     if args.workers is not None or args.scheduler is not None:
@@ -213,12 +234,21 @@ def _sample(args) -> int:
     import re
 
     from fsurf.app.sampling import sample_to_file
+    from fsurf.fourier.files import check_output
     from fsurf.lang.parse import parse
+    from fsurf.memory import free_memory, gib
     from fsurf.scene import scene_from_text
 
     parts = re.split(r"\s*[x,]\s*", args.grid.strip())
-    if len(parts) not in (1, 3) or not all(p.isdigit() for p in parts):
-        raise FsurfError(f"--grid takes N or NxNxN (whole numbers), got '{args.grid}'")
+    if len(parts) not in (1, 3) or not all(p.isdigit() and 2 <= int(p) <= 100_000 for p in parts):
+        raise FsurfError(f"--grid takes N or NxNxN, whole numbers from 2 to 100000, got '{args.grid}'")
+    shape = [int(p) for p in parts] * (3 if len(parts) == 1 else 1)
+    need, free = 16 * shape[0] * shape[1] * shape[2], free_memory()  # the samples, and a copy as they are written
+    if free is not None and need > free // 2:
+        raise FsurfError(
+            f"--grid {args.grid} needs about {gib(need)} of memory and {gib(free)} is free: use a smaller grid"
+        )
+    check_output(args.output)
     scene = scene_from_text(args.expression)
     if args.bounds is not None:
         (statement,) = parse(f"bounds {args.bounds}", scene.env, source="--bounds")[0]
@@ -232,12 +262,10 @@ def _run(args) -> int:
     from pathlib import Path
 
     from fsurf.app.script import run_script
+    from fsurf.lang.scripts import read_script
 
     path = Path(args.script)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise FsurfError(f"cannot read '{path}': {err.strerror}") from None
+    text = read_script(path)
     dispatch = dict(workers=args.workers, scheduler=args.scheduler, progress=ProgressBar("frames"))
     report = dict(on_animation=lambda outcome: print(outcome.summary()))
     for out, result in run_script(text, source=str(path), default_output=args.output, **dispatch, **report):
@@ -251,12 +279,10 @@ def _animate(args) -> int:
     from pathlib import Path
 
     from fsurf.app import animate
+    from fsurf.lang.scripts import read_script
 
     path = Path(args.script)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise FsurfError(f"cannot read '{path}': {err.strerror}") from None
+    text = read_script(path)
     plan = animate.make_plan(text, args.output, source=str(path), frames=args.frames)
 
     def choose(value):  # a path, none, or the default beside the frames
@@ -287,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     """The `fsurf` command; returns the exit status (2 for user errors, 130 for Ctrl-C)."""
     argv = sys.argv[1:] if argv is None else argv
     parser = _parser()
-    args = parser.parse_args(_join_values(argv))
+    args = parser.parse_args(_dash_arguments(_join_values(argv)))
     try:
         if args.command == "render":
             return _render(args)
@@ -317,9 +343,29 @@ def main(argv: list[str] | None = None) -> int:
     except FsurfError as err:
         print(err, file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `fsurf render ... --stats | head -1`: the reader left; nothing more to say
+        _quiet_stdout()
+        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _quiet_stdout() -> None:
+    """Point stdout (and stderr, if it is the closed pipe too) at /dev/null, so Python's final flush is silent."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            try:
+                os.dup2(devnull, stream.fileno())
+            except (OSError, ValueError):
+                pass
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 def add_dispatch_arguments(parser) -> None:
