@@ -244,12 +244,19 @@ def _check_nesting(tree: Tree, text: str, source: str) -> None:
 
 
 class _ParenNewlines(PostLex):
-    """Drops newlines inside parentheses, so `(` ... `)` may span lines."""
+    """Drops newlines inside parentheses, so `(` ... `)` may span lines; keeps `in` a keyword only where it is one.
+
+    `in` starts a parameter's range right after a definition's value
+    (`a := 0.3 in 0:1`). The contextual lexer may read it as the keyword
+    elsewhere too (LALR merges states), so here an IN that does not follow a
+    value inside a definition is the name it is everywhere else.
+    """
 
     always_accept = ("_NL",)  # the contextual lexer must still see them
+    _VALUE_ENDS = frozenset({"NAME", "NUMBER", "RPAR", "PI", "SUPERSCRIPT"})
 
     def process(self, stream):
-        depth = 0
+        depth, defining, previous = 0, False, None
         for token in stream:
             if token.type == "LPAR":
                 depth += 1
@@ -257,6 +264,13 @@ class _ParenNewlines(PostLex):
                 depth = max(0, depth - 1)
             elif token.type == "_NL" and depth:
                 continue
+            elif token.type in ("_NL", "SEMICOLON"):
+                defining = False
+            elif token.value == ":=" and depth == 0:
+                defining = True
+            elif token.type == "IN" and not (defining and depth == 0 and previous in self._VALUE_ENDS):
+                token = Token.new_borrow_pos("NAME", token.value, token)
+            previous = token.type
             yield token
 
 
@@ -296,6 +310,7 @@ _SYNTAX_EXAMPLES = {
     "fourier_file": ["fourier("],
     "fourier_next": ["fourier(a", "fourier('a'"],
     "fourier_option": ["fourier(a,"],
+    "range": ["a := 1 in"],
 }  # fmt: skip
 _LEADING_NUMBER = re.compile(r"(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?")
 
@@ -404,6 +419,8 @@ def _syntax_message(err: UnexpectedInput, token: Token, text: str, line: int) ->
         )
     if label == "fourier_option":
         return f"unexpected {_describe(token)}: fourier options are key=value, as in fourier(a.npy, box=-1:1)"
+    if label == "range" or (label != "operand" and any(t.type == "IN" for t in tokens)):
+        return "a parameter's range is written lo:hi, as in a := 0.3 in 0:1"
     if label == "keyword" and keyword is not None:
         usage = _USAGE[str(keyword)]
         after = text[keyword.end_pos :].split("\n", 1)[0].split()
@@ -558,7 +575,7 @@ class _Builder(Interpreter):
         return Equation(expr, text, *_position(tree))
 
     def definition(self, tree):
-        lhs, rhs = tree.children
+        lhs, rhs, *in_range = tree.children
         if lhs.data == "name":
             name = self._definable(lhs.children[0])
             value = self.visit(rhs)
@@ -589,8 +606,20 @@ class _Builder(Interpreter):
                 lhs,
             )
         self._check_still_constant(name, kind, lhs)
-        self.env = self.env._define(name, kind, value)
-        return Definition(name, kind, value, *_position(tree))
+        span = self._parameter_range(name, kind, value, in_range[1]) if in_range else None
+        self.env = self.env._define(name, kind, value, span)
+        return Definition(name, kind, value, *_position(tree), range=span)
+
+    def _parameter_range(self, name: str, kind: str, value, tree) -> tuple[float, float]:
+        """`a := 0.3 in 0:1`: the range of a parameter, which must hold its value."""
+        if kind != "parameter":
+            raise self.fail(f"only a parameter (a constant, as in a := 0.3 in 0:1) has a range; '{name}' is not", tree)
+        lo, hi = (self._constant(c) for c in tree.children)
+        if not lo < hi:
+            raise self.fail(f"a range needs min < max, got {lo:g}:{hi:g}", tree)
+        if not lo <= value <= hi:
+            raise self.fail(f"{name} := {value:g} is outside its range {lo:g}:{hi:g}", tree)
+        return (lo, hi)
 
     def size(self, tree):
         value = tree.children[1]

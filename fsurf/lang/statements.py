@@ -23,24 +23,28 @@ class Env:
     equations; `expressions` (`r := sqrt(x^2+y^2)`) and `functions`
     (`g(u, v) := u^2 + v^2`, body in `Symbol(arg, real=True)`) are
     substituted where used. A name lives in at most one of the three.
+    `ranges` holds the range (lo, hi) of each parameter defined with one
+    (`a := 0.3 in 0:1`), for views that show a slider; a definition without
+    `in` gives its parameter no range.
     """
 
     parameters: dict[str, float] = field(default_factory=dict)
     expressions: dict[str, sympy.Expr] = field(default_factory=dict)
     functions: dict[str, tuple[tuple[str, ...], sympy.Expr]] = field(default_factory=dict)
+    ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
-    def with_parameter(self, name: str, value: float) -> Env:
-        """A new Env where parameter `name` has `value`."""
+    def with_parameter(self, name: str, value: float, range: tuple[float, float] | None = None) -> Env:  # noqa: A002
+        """A new Env where parameter `name` has `value` (and `range`, or none)."""
         reason = reserved(name)
         if reason:
             raise FsurfError(reason)
-        return self._define(name, "parameter", float(value))
+        return self._define(name, "parameter", float(value), range)
 
     def names(self) -> list[str]:
         """Every user-defined name, sorted (for completion)."""
         return sorted({*self.parameters, *self.expressions, *self.functions})
 
-    def _define(self, name: str, kind: str, value) -> Env:
+    def _define(self, name: str, kind: str, value, range: tuple[float, float] | None = None) -> Env:  # noqa: A002
         tables = {
             "parameter": dict(self.parameters),
             "expression": dict(self.expressions),
@@ -49,7 +53,10 @@ class Env:
         for table in tables.values():
             table.pop(name, None)
         tables[kind][name] = value
-        return Env(tables["parameter"], tables["expression"], tables["function"])
+        ranges = {n: r for n, r in self.ranges.items() if n != name}
+        if range is not None:
+            ranges[name] = (float(range[0]), float(range[1]))
+        return Env(tables["parameter"], tables["expression"], tables["function"], ranges)
 
 
 @dataclass(frozen=True)
@@ -69,13 +76,15 @@ class Equation:
 
 @dataclass(frozen=True)
 class Definition:
-    """`name := ...`; kind is 'parameter' (float), 'expression' or 'function'."""
+    """`name := ...`; kind is 'parameter' (float), 'expression' or 'function'; `range` (lo, hi) for
+    `a := 0.3 in 0:1`, None without `in`."""
 
     name: str
     kind: str
     value: object
     line: int
     column: int
+    range: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

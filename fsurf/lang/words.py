@@ -40,6 +40,7 @@ KEYWORDS = (
 )  # fmt: skip
 # animate: the words it takes (keywords only inside it), what it sweeps besides parameters, its eases
 ANIMATE_WORDS = ("from", "to", "ease", "frames", "fps")
+RANGE_WORD = "in"  # a := 0.3 in 0:1: a parameter's range (a keyword only after a definition's value)
 CAMERA_SWEEPS = ("theta", "phi", "distance", "fov")
 EASES = ("in-out", "in", "out")
 DEFAULT_FRAMES = 60

@@ -5,7 +5,8 @@ own tables (fsurf.lang.words: `BUILTIN_FUNCTIONS`, `KEYWORDS`, `CONSTANTS`,
 `METHODS`, `SETTINGS_KEYS`), so a function or keyword added to the language is coloured
 without touching this file. Like the grammar, it treats a keyword as a
 keyword only at the start of a statement (`size 64` is a setting, `sizes`
-and `x = size` are names), and a line that starts with ':' as a REPL command.
+and `x = size` are names; `in` is one only after a definition's `:=`), and a
+line that starts with ':' as a REPL command.
 A highlighter never fails: text the grammar would reject is still coloured.
 """
 
@@ -25,6 +26,7 @@ from fsurf.lang.words import (
     KEYWORDS,
     METHODS,
     ORBIT_KEYS,
+    RANGE_WORD,
     SETTINGS_KEYS,
 )
 
@@ -66,10 +68,18 @@ class FsurfLexer(RegexLexer):
             (words(COORDINATES, suffix=r"\b"), Name.Variable.Magic),
             (words(SETTINGS_KEYS + ORBIT_KEYS, suffix=r"(?=[ \t]*=(?!=))"), Name.Attribute),
             (_NAME, Name),
-            (r":=|\*\*|[-+*/^=]", Operator),
+            (r":=", Operator, "definition"),
+            (r"\*\*|[-+*/^=]", Operator),
             (r"[(),:;]", Punctuation),
             (r"\s+", Whitespace),
             (r".", Text),  # anything else: shown as typed, never an error
+        ],
+        # after a definition's ':=' (to the statement's end): `in` starts a parameter's range
+        "definition": [
+            (r"(?=[;\n])", Punctuation, "#pop"),
+            (r":=", Operator),
+            (words((RANGE_WORD,), suffix=r"\b"), Keyword),
+            include("root"),
         ],
         # inside an animate statement (to its end): its own words are keywords too
         "animate": [

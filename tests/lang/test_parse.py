@@ -14,7 +14,16 @@ from hypothesis import strategies as st
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting
-from fsurf.lang.words import ANIMATE_WORDS, BUILTIN_FUNCTIONS, CONSTANTS, KEYWORDS, MARCH_KEYS, METHODS, SETTINGS_KEYS
+from fsurf.lang.words import (
+    ANIMATE_WORDS,
+    BUILTIN_FUNCTIONS,
+    CONSTANTS,
+    KEYWORDS,
+    MARCH_KEYS,
+    METHODS,
+    RANGE_WORD,
+    SETTINGS_KEYS,
+)
 from fsurf.symbols import Cbrt, X, Y, Z, parameter
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -545,7 +554,7 @@ def test_keywords_match_the_grammar():
     found = set()
     for word in re.findall(r"^[A-Z_]+\.2: /([a-z_?]+)\\b/", grammar, re.M):
         found |= {word.replace("_?", "_"), word.replace("_?", "")}
-    assert found == set(KEYWORDS) | set(ANIMATE_WORDS)  # animate's words are keywords only inside it
+    assert found == set(KEYWORDS) | set(ANIMATE_WORDS) | {RANGE_WORD}  # animate's and in: keywords in one place
 
 
 def test_every_alias_has_one_method():
