@@ -61,7 +61,8 @@ class Scene:
             # expressions and functions were substituted by the parser; a parameter's
             # value is read at render time, so it takes effect from here on
             if statement.kind == "parameter":
-                return dataclasses.replace(self, env=self.env.with_parameter(statement.name, statement.value))
+                env = self.env.with_parameter(statement.name, statement.value, statement.range)
+                return dataclasses.replace(self, env=env)
             return self
         if isinstance(statement, (Save, Animate)):  # they render the scene; they do not change it
             return self
