@@ -26,6 +26,8 @@ from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, Unexp
 from lark import __version__ as lark_version
 from lark.lark import PostLex
 from lark.visitors import Interpreter
+from sympy.core.add import _addsort
+from sympy.core.mul import _mulsort
 
 from fsurf.atomic import atomic_write
 from fsurf.camera import fov_problem
@@ -73,6 +75,8 @@ _BUILDERS = {
     "max": sympy.Max,
     "hypot": lambda a, b: sympy.sqrt(a**2 + b**2),
 }
+_SUPERSCRIPTS = str.maketrans("⁻⁰¹²³⁴⁵⁶⁷⁸⁹", "-0123456789")
+_DOMAINS = {"sqrt": "numbers ≥ 0", "log": "numbers > 0", "asin": "-1 to 1", "acos": "-1 to 1"}  # where each is real
 _FOURIER_USAGE = 'fourier("a.npy")  or  fourier(a.npy, box=-1:1, periodic=true)'
 # option → (the FourierSpec field, the words it takes); terms and upsample take whole numbers
 _FOURIER_WORDS = {
@@ -119,6 +123,7 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
         tree = _parser().parse(text)
     except UnexpectedInput as err:
         raise _syntax_error(err, text, source) from None
+    _check_nesting(tree, text, source)
     builder = _Builder(text, env, source)
     statements = [builder.visit(statement) for statement in tree.children]
     return statements, builder.env
@@ -145,14 +150,139 @@ def fourier_files(text: str, source: str = "<input>") -> list[tuple[str, int, in
 
 # ---- the parser ------------------------------------------------------------
 
+MAX_NESTING = 100  # calls, powers, signs and brackets inside one another: deeper is refused, in one sentence
+MAX_DEPTH = MAX_NESTING + 10  # sympy levels, which definitions can stack up: sympy.diff recurses about 7 frames a level
+MAX_SIZE = 200_000  # sympy nodes, written out as a tree: what definitions that reuse an argument can grow to
+_NESTING = frozenset({"sum", "product", "neg", "plus", "pow", "call", "fourier", "group"})  # the tree nodes that nest
+
+
+_AXIS = {c: i for i, c in enumerate(COORDINATES)}
+_SHAPES: dict[tuple[int, int, int], tuple] = {}  # x^i y^j z^k → its powers, in the order sympy sorts a Mul's args
+_MONOMIALS: dict[sympy.Expr, tuple] = {}  # x^i y^j z^k as a sympy expression → its powers (those _SHAPES made)
+
+
+def _monomial(factors: list) -> sympy.Expr | None:
+    """sympy.Mul(*factors) built directly when the factors are numbers and powers of x, y, z; else None.
+
+    The term of a pasted polynomial (3*x^2*y^4*z) is this, and sympy's
+    general Mul spends most of a long polynomial's parse time finding out so.
+    The result is the same canonical Mul (tests/lang/test_parse.py checks it).
+    """
+    p, q = 1, 1  # the coefficient p/q
+    exponents = [0, 0, 0]
+    for factor in factors:
+        if factor.is_Rational:
+            p, q = p * factor.p, q * factor.q
+        elif factor in _AXIS:
+            exponents[_AXIS[factor]] += 1
+        elif factor.is_Pow and factor.base in _AXIS and factor.exp.is_Integer and factor.exp.p > 0:
+            exponents[_AXIS[factor.base]] += int(factor.exp.p)
+        else:
+            return None
+    coefficient = sympy.Integer(p) if q == 1 else sympy.Rational(p, q)
+    if p == 0 or not any(exponents):
+        return coefficient
+    shape = tuple(exponents)
+    parts = _SHAPES.get(shape)
+    if parts is None:
+        parts = [c if n == 1 else sympy.Pow(c, n) for c, n in zip(COORDINATES, shape, strict=True) if n]
+        _mulsort(parts)
+        parts = tuple(parts)
+        if len(_SHAPES) < 100_000:
+            _SHAPES[shape] = parts
+            _MONOMIALS[parts[0] if len(parts) == 1 else sympy.Mul._from_args(parts)] = parts
+    if coefficient == 1:
+        return parts[0] if len(parts) == 1 else sympy.Mul._from_args(parts)
+    return sympy.Mul._from_args((coefficient, *parts))
+
+
+def _polynomial_sum(terms: list) -> sympy.Expr:
+    """sympy.Add(*terms), with like terms combined here when every term is a number times x^i y^j z^k.
+
+    A pasted polynomial is such a sum; sympy's general Add spends most of its
+    time on what that case does not need. The result is the same canonical
+    Add (tests/lang/test_parse.py checks it); any other sum goes to sympy.
+    """
+    combined: dict = {}  # x^i y^j z^k (1 for the constant) → its coefficient, as (p, q)
+    for term in terms:
+        if term.is_Rational:
+            coefficient, rest = term, sympy.S.One
+        else:
+            coefficient, rest = term.as_coeff_Mul()
+            if rest not in _MONOMIALS or not coefficient.is_Rational:
+                return sympy.Add(*terms)
+        p, q = combined.get(rest, (0, 1))
+        combined[rest] = (p * coefficient.q + coefficient.p * q, q * coefficient.q)
+    constant = sympy.S.Zero
+    out = []
+    for rest, (p, q) in combined.items():
+        coefficient = sympy.Rational(p, q)
+        if rest is sympy.S.One:
+            constant = coefficient
+        elif coefficient == 1:
+            out.append(rest)
+        elif coefficient != 0:
+            out.append(sympy.Mul._from_args((coefficient, *_MONOMIALS[rest])))
+    _addsort(out)
+    if constant != 0:
+        out.insert(0, constant)
+    if len(out) < 2:
+        return out[0] if out else sympy.S.Zero
+    return sympy.Add._from_args(out)
+
+
+def _measure(expr: sympy.Basic, known: dict) -> tuple[int, int]:
+    """(the number of nodes of `expr` written out as a tree, its depth); `known` remembers shared parts."""
+    stack = [expr]
+    while stack:
+        node = stack[-1]
+        if node in known:
+            stack.pop()
+            continue
+        pending = [a for a in node.args if a not in known]
+        if pending:
+            stack.extend(pending)
+            continue
+        stack.pop()
+        parts = [known[a] for a in node.args]
+        known[node] = (1 + sum(p[0] for p in parts), 1 + max((p[1] for p in parts), default=0))
+    return known[expr]
+
+
+def _check_nesting(tree: Tree, text: str, source: str) -> None:
+    """Refuse expressions nested deeper than MAX_NESTING, before anything recursive walks them.
+
+    The walk keeps its own stack, so ten thousand `sin(` are refused as
+    quickly as three; sums and products are flat, so their length never counts.
+    """
+    stack = [(child, 0) for child in tree.children if isinstance(child, Tree)]
+    while stack:
+        node, depth = stack.pop()
+        depth += node.data in _NESTING
+        if depth > MAX_NESTING:
+            message = (
+                f"this nests deeper than {MAX_NESTING} levels (calls, powers, signs and brackets inside one "
+                f"another), the most fsurf takes"
+            )
+            line, column = _position(node)
+            raise FsurfError(message, text=text, line=line, column=column, source=source)
+        stack.extend((child, depth) for child in node.children if isinstance(child, Tree))
+
 
 class _ParenNewlines(PostLex):
-    """Drops newlines inside parentheses, so `(` ... `)` may span lines."""
+    """Drops newlines inside parentheses, so `(` ... `)` may span lines; keeps `in` a keyword only where it is one.
+
+    `in` starts a parameter's range right after a definition's value
+    (`a := 0.3 in 0:1`). The contextual lexer may read it as the keyword
+    elsewhere too (LALR merges states), so here an IN that does not follow a
+    value inside a definition is the name it is everywhere else.
+    """
 
     always_accept = ("_NL",)  # the contextual lexer must still see them
+    _VALUE_ENDS = frozenset({"NAME", "NUMBER", "RPAR", "PI", "SUPERSCRIPT"})
 
     def process(self, stream):
-        depth = 0
+        depth, defining, previous = 0, False, None
         for token in stream:
             if token.type == "LPAR":
                 depth += 1
@@ -160,6 +290,13 @@ class _ParenNewlines(PostLex):
                 depth = max(0, depth - 1)
             elif token.type == "_NL" and depth:
                 continue
+            elif token.type in ("_NL", "SEMICOLON"):
+                defining = False
+            elif token.value == ":=" and depth == 0:
+                defining = True
+            elif token.type == "IN" and not (defining and depth == 0 and previous in self._VALUE_ENDS):
+                token = Token.new_borrow_pos("NAME", token.value, token)
+            previous = token.type
             yield token
 
 
@@ -180,7 +317,7 @@ def _parser() -> Lark:
     so any change to them builds and writes it afresh (atomically).
     """
     grammar = _grammar_path().read_text(encoding="utf-8")
-    options = dict(parser="lalr", lexer="contextual", propagate_positions=True, maybe_placeholders=False)
+    options = dict(parser="lalr", lexer="contextual", maybe_placeholders=False)
     path = cache_file("grammar", f"{grammar}{sorted(options.items())}lark {lark_version}", ".lark")
     try:
         with open(path, "rb") as file:
@@ -213,6 +350,7 @@ _SYNTAX_EXAMPLES = {
     "fourier_file": ["fourier("],
     "fourier_next": ["fourier(a", "fourier('a'"],
     "fourier_option": ["fourier(a,"],
+    "range": ["a := 1 in"],
 }  # fmt: skip
 _LEADING_NUMBER = re.compile(r"(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?")
 
@@ -237,7 +375,7 @@ def _syntax_error(err: UnexpectedInput, text: str, source: str) -> FsurfError:
     """The FsurfError for what lark found wrong, at the offending token."""
     if isinstance(err, UnexpectedCharacters):
         char = text[err.pos_in_stream]
-        message = "unclosed string" if char in "\"'" else f"unexpected character '{char}'"
+        message = "unclosed string" if char in "\"'" else _unexpected_character(char)
         return FsurfError(message, text=text, line=err.line, column=err.column, source=source)
     token = getattr(err, "token", None)
     if not isinstance(err, UnexpectedToken) or token.type == "$END":
@@ -249,6 +387,53 @@ def _syntax_error(err: UnexpectedInput, text: str, source: str) -> FsurfError:
         line, column = token.line, token.column
     message = _syntax_message(err, token, text, line)
     return FsurfError(message, text=text, line=line, column=column, source=source)
+
+
+# Characters people paste that the language does not read as typed (grammar/fsurf.lark lists those it does):
+# what to type instead.
+_PASTED = {
+    "√": "√ is written sqrt(...), as in sqrt(1 - x^2)",
+    "∛": "∛ is written cbrt(...)",
+    "–": "a dash: type - for minus",
+    "—": "a dash: type - for minus",
+    "‐": "a hyphen: type - for minus",
+    "∗": "type * to multiply",
+    "“": 'curly quotes: type plain quotes "..."',
+    "”": 'curly quotes: type plain quotes "..."',
+    "‘": "curly quotes: type plain quotes '...'",
+    "’": "curly quotes: type plain quotes '...'",
+    "≤": "fsurf draws surfaces F = 0: there are no inequalities",
+    "≥": "fsurf draws surfaces F = 0: there are no inequalities",
+    "≠": "fsurf draws surfaces F = 0: there are no inequalities",
+    "<": "fsurf draws surfaces F = 0: there are no inequalities",
+    ">": "fsurf draws surfaces F = 0: there are no inequalities",
+    "∞": "there is no infinity in the language: type a large number",
+    "½": "type 1/2",
+    "¼": "type 1/4",
+    "¾": "type 3/4",
+    "τ": "type tau",
+    "°": "angles in expressions are radians: type pi/180 for a degree",
+}
+
+
+def _unexpected_character(char: str) -> str:
+    """The message for a character the grammar does not take, saying what to type where a person would wonder."""
+    import unicodedata
+
+    shown = char if char.isprintable() else f"U+{ord(char):04X}"
+    if char in _PASTED:
+        return f"unexpected character '{shown}': {_PASTED[char]}"
+    name = unicodedata.name(char, "")
+    if not char.isprintable() or unicodedata.category(char) in ("Zs", "Zl", "Zp", "Cf"):
+        return f"unexpected invisible character {shown}" + (f" ({name.lower()})" if name else "") + ": delete it"
+    if name.startswith("GREEK") and "LETTER" in name:
+        word = name.split("LETTER ", 1)[1].lower()
+        return f"unexpected character '{char}': names are ASCII letters, digits and _ (write {word})"
+    if name.startswith("SUBSCRIPT"):
+        return f"unexpected character '{char}' ({name.lower()}): names are ASCII letters, digits and _"
+    if name.startswith("VULGAR FRACTION"):
+        return f"unexpected character '{char}' ({name.lower()}): type it as a fraction, a/b"
+    return f"unexpected character '{shown}'"
 
 
 def _syntax_message(err: UnexpectedInput, token: Token, text: str, line: int) -> str:
@@ -274,6 +459,8 @@ def _syntax_message(err: UnexpectedInput, token: Token, text: str, line: int) ->
         )
     if label == "fourier_option":
         return f"unexpected {_describe(token)}: fourier options are key=value, as in fourier(a.npy, box=-1:1)"
+    if label == "range" or (label != "operand" and any(t.type == "IN" for t in tokens)):
+        return "a parameter's range is written lo:hi, as in a := 0.3 in 0:1"
     if label == "keyword" and keyword is not None:
         usage = _USAGE[str(keyword)]
         after = text[keyword.end_pos :].split("\n", 1)[0].split()
@@ -361,9 +548,29 @@ def _hex_colour(text: str) -> tuple[float, float, float] | None:
 
 
 def _position(at) -> tuple[int, int]:
-    if isinstance(at, Token):
-        return at.line, at.column
-    return at.meta.line, at.meta.column
+    """(line, column) where a token or a tree starts: its first token's (the tree keeps the tokens at its edges)."""
+    token = _edge_token(at, 0)
+    return token.line, token.column
+
+
+def _extent(tree: Tree) -> tuple[int, int]:
+    """The offsets in the text where a tree starts and ends."""
+    return _edge_token(tree, 0).start_pos, _edge_token(tree, -1).end_pos
+
+
+def _edge_token(at, end: int) -> Token:
+    """The first (end 0) or last (end -1) token of a tree, found without recursion."""
+    while not isinstance(at, Token):
+        at = at.children[end]
+    return at
+
+
+_BRACKETS = frozenset({"LPAR", "RPAR"})
+
+
+def _inner(tree: Tree) -> list:
+    """A tree's children less the brackets it keeps for its positions."""
+    return [c for c in tree.children if not (isinstance(c, Token) and c.type in _BRACKETS)]
 
 
 def _plural(n: int) -> str:
@@ -379,6 +586,8 @@ class _Builder(Interpreter):
     def __init__(self, text: str, env: Env, source: str):
         self.text, self.env, self.source = text, env, source
         self.scope: dict[str, sympy.Symbol] = {}  # function arguments in a body
+        self._sizes: dict = {}  # sympy expression → (tree size, depth), for _check_size
+        self._powers: dict = {}  # (base, exponent) → base^exponent: a long polynomial repeats a few
 
     def fail(self, message: str, at) -> FsurfError:
         line, column = _position(at)
@@ -394,15 +603,19 @@ class _Builder(Interpreter):
                 hint = f"{self._unknown_name(name)} (to define it, write {name} := ...)"
                 raise self.fail(hint, lhs)
         sides = self.visit_children(tree)
-        expr = sides[0] if len(sides) == 1 else sympy.Add(sides[0], -sides[1])
+        if len(sides) == 1:
+            expr = sides[0]
+        else:  # lhs - rhs, term by term: a long polynomial stays on _polynomial_sum's fast path
+            expr = _polynomial_sum([*sympy.Add.make_args(sides[0]), *(-t for t in sympy.Add.make_args(sides[1]))])
         self._check_finite(expr, tree)
         if not expr.free_symbols & set(COORDINATES):
             raise self.fail("the equation has no x, y or z, so it defines no surface", tree)
-        text = self.text[tree.meta.start_pos : tree.meta.end_pos].strip()
+        start, end = _extent(tree)
+        text = self.text[start:end].strip()
         return Equation(expr, text, *_position(tree))
 
     def definition(self, tree):
-        lhs, rhs = tree.children
+        lhs, rhs, *in_range = tree.children
         if lhs.data == "name":
             name = self._definable(lhs.children[0])
             value = self.visit(rhs)
@@ -410,9 +623,9 @@ class _Builder(Interpreter):
             kind = "expression" if value.free_symbols else "parameter"
             if kind == "parameter":
                 value = self._real(value, rhs)
-        elif lhs.data == "call" and all(a.data == "name" for a in lhs.children[1:]):
+        elif lhs.data == "call" and all(a.data == "name" for a in _inner(lhs)[1:]):
             name = self._definable(lhs.children[0])
-            args = [a.children[0] for a in lhs.children[1:]]
+            args = [a.children[0] for a in _inner(lhs)[1:]]
             for i, arg in enumerate(args):
                 if str(arg) in FUNCTIONS or str(arg) in CONSTANTS:
                     raise self.fail(f"'{arg}' is built in and cannot be an argument name", arg)
@@ -433,8 +646,20 @@ class _Builder(Interpreter):
                 lhs,
             )
         self._check_still_constant(name, kind, lhs)
-        self.env = self.env._define(name, kind, value)
-        return Definition(name, kind, value, *_position(tree))
+        span = self._parameter_range(name, kind, value, in_range[1]) if in_range else None
+        self.env = self.env._define(name, kind, value, span)
+        return Definition(name, kind, value, *_position(tree), range=span)
+
+    def _parameter_range(self, name: str, kind: str, value, tree) -> tuple[float, float]:
+        """`a := 0.3 in 0:1`: the range of a parameter, which must hold its value."""
+        if kind != "parameter":
+            raise self.fail(f"only a parameter (a constant, as in a := 0.3 in 0:1) has a range; '{name}' is not", tree)
+        lo, hi = (self._constant(c) for c in tree.children)
+        if not lo < hi:
+            raise self.fail(f"a range needs min < max, got {lo:g}:{hi:g}", tree)
+        if not lo <= value <= hi:
+            raise self.fail(f"{name} := {value:g} is outside its range {lo:g}:{hi:g}", tree)
+        return (lo, hi)
 
     def size(self, tree):
         value = tree.children[1]
@@ -568,7 +793,7 @@ class _Builder(Interpreter):
             raise self.fail("animate needs something to sweep, as in: animate a from 0 to 1, frames 60", tree)
         frames = int(given.get("frames", DEFAULT_FRAMES))
         fps = given.get("fps", DEFAULT_FPS)
-        return Animate(tuple(sweeps.values()), frames, fps, *_position(tree), tree.meta.end_pos)
+        return Animate(tuple(sweeps.values()), frames, fps, *_position(tree), _extent(tree)[1])
 
     def animate_sweep(self, tree):
         name, _, start, _, end, *ease = tree.children
@@ -597,7 +822,7 @@ class _Builder(Interpreter):
         return Sweep(word, lo, hi, self.visit(ease[0]) if ease else "linear", *_position(tree))
 
     def ease(self, tree):
-        words = tree.children[1:]
+        words = [w for w in tree.children[1:] if w.type == "NAME"]
         if not words:
             return "in-out"
         kind = "-".join(str(w) for w in words)
@@ -622,7 +847,10 @@ class _Builder(Interpreter):
 
     def number(self, tree):
         token = tree.children[0]
-        value = _fraction(str(token))
+        text = str(token)
+        if text.isdigit() and len(text) < 100:  # the common case, fast: a long polynomial is mostly these
+            return sympy.Integer(int(text))
+        value = _fraction(text)
         if value is None:
             raise self.fail(f"the number {token} is out of range", token)
         return sympy.Rational(value.numerator, value.denominator)
@@ -630,34 +858,61 @@ class _Builder(Interpreter):
     def name(self, tree):
         return self._value_of(tree.children[0])
 
-    def add(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Add(a, b)
+    def sum(self, tree):
+        """a + b - c + ...: one sympy.Add of all the terms (pairwise Adds would cost time quadratic in their number)."""
+        terms, sign = [], 1
+        for child in tree.children:
+            if isinstance(child, Token):
+                sign = -1 if child.type == "MINUS" else 1
+            else:
+                term = self.visit(child)
+                terms.append(-term if sign < 0 else term)
+        return _polynomial_sum(terms)
 
-    def sub(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Add(a, -b)
-
-    def mul(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Mul(a, b)
-
-    def div(self, tree):
-        a, b = self.visit_children(tree)
-        return sympy.Mul(a, sympy.Pow(b, -1))
+    def product(self, tree):
+        """a * b / c d ...: one sympy.Mul of all the factors, a divisor as its power -1."""
+        factors, divide = [], False
+        for child in tree.children:
+            if isinstance(child, Token):
+                divide = child.type == "SLASH"
+            else:
+                factor = self.visit(child)
+                factors.append(sympy.Pow(factor, -1) if divide else factor)
+                divide = False
+        return _monomial(factors) or sympy.Mul(*factors)
 
     def neg(self, tree):
-        (a,) = self.visit_children(tree)
-        return -a
+        return -self.visit(tree.children[-1])
+
+    def plus(self, tree):
+        return self.visit(tree.children[-1])
+
+    def group(self, tree):
+        return self.visit(tree.children[1])
 
     def pow(self, tree):
         base, exponent = self.visit_children(tree)
+        if isinstance(exponent, Token):  # x²: superscript digits
+            exponent = sympy.Integer(int(str(exponent).translate(_SUPERSCRIPTS)))
+        known = self._powers.get((base, exponent))
+        if known is not None:
+            return known
         if base.is_Number and exponent.is_Number and abs(exponent) > _MAX_POWER:
             raise self.fail("this power is too large to compute exactly", tree)
-        return sympy.Pow(base, exponent)
+        if base.is_number and base.is_extended_negative and not exponent.is_number:
+            raise self.fail(
+                f"{self._snippet(tree)} is not real for most values: fsurf computes with real numbers, "
+                "so a negative base needs a whole-number exponent",
+                tree,
+            )
+        value = sympy.Pow(base, exponent)
+        if not (base in _AXIS and exponent.is_Integer):  # x^2, the common case, is real
+            self._check_real(value, tree, base, exponent)
+        self._powers[base, exponent] = value
+        return value
 
     def call(self, tree):
-        token, *arg_trees = tree.children
+        token, *arg_trees = _inner(tree)
         name = str(token)
         if self._is_value(name):  # a(x+1): implicit multiplication
             if len(arg_trees) != 1:
@@ -667,11 +922,16 @@ class _Builder(Interpreter):
             params, body = self.env.functions[name]
             self._check_count(name, len(params), len(params), len(arg_trees), tree)
             args = [self.visit(a) for a in arg_trees]
-            return body.xreplace({sympy.Symbol(p, real=True): a for p, a in zip(params, args, strict=True)})
+            value = body.xreplace({sympy.Symbol(p, real=True): a for p, a in zip(params, args, strict=True)})
+            self._check_size(value, tree)
+            self._check_real(value, tree)
+            return value
         if name in FUNCTIONS:
             (lo, hi), build = FUNCTIONS[name], _BUILDERS[name]
             self._check_count(name, lo, hi, len(arg_trees), tree)
-            return build(*(self.visit(a) for a in arg_trees))
+            value = build(*(self.visit(a) for a in arg_trees))
+            self._check_real(value, tree)
+            return value
         hint = _did_you_mean(name, [*FUNCTIONS, *self.env.functions])
         if not hint and _split(name, self._value_names()):
             raise self.fail(self._unknown_name(name), token)
@@ -680,7 +940,7 @@ class _Builder(Interpreter):
     def fourier(self, tree):
         from fsurf.fourier import files, spec  # numpy loads only when a fourier term appears
 
-        _, file_token, *items = tree.children
+        _, file_token, *items = _inner(tree)
         path = str(file_token)[1:-1] if file_token.type == "STRING" else str(file_token)
         if not path.strip():
             raise self.fail(f"fourier needs a file name, written like: {_FOURIER_USAGE}", file_token)
@@ -703,7 +963,7 @@ class _Builder(Interpreter):
                     raise self.fail("a range here must follow box=, as in box=-1:1, -1:1, 0:2", item)
                 given["box"][1].append(item)
                 continue
-            key, *value = item.children
+            key, *value = _inner(item)
             if str(key) not in OPTIONS:
                 hint = _did_you_mean(str(key), OPTIONS) or f" (choose {', '.join(OPTIONS)})"
                 raise self.fail(f"unknown fourier option '{key}'{hint}", key)
@@ -762,7 +1022,7 @@ class _Builder(Interpreter):
         return {*self.scope, *_COORDINATES, *CONSTANTS, *env.expressions, *env.parameters}
 
     def _value_of(self, token: Token) -> sympy.Expr:
-        name = str(token)
+        name = "pi" if token.type == "PI" else str(token)
         if name in self.scope:
             return self.scope[name]
         if name in _COORDINATES:
@@ -807,6 +1067,25 @@ class _Builder(Interpreter):
         if users:
             raise self.fail(f"'{name}' is a parameter used by '{users[0]}', so it must stay a constant", at)
 
+    def _check_size(self, expr: sympy.Expr, at) -> None:
+        """Refuse what definitions expand into too large or too deep a tree for sympy (and the compiler) to walk.
+
+        A function that uses its argument twice, applied to itself, doubles
+        the expression each time: sympy shares the parts, but everything after
+        it walks them as a tree. Sizes are counted over shared parts once
+        (remembered across the statement), without recursion.
+        """
+        size, depth = _measure(expr, self._sizes)
+        if depth > MAX_DEPTH:
+            raise self.fail(
+                f"through its definitions this nests deeper than {MAX_DEPTH} levels, the most fsurf compiles", at
+            )
+        if size > MAX_SIZE:
+            raise self.fail(
+                f"through its definitions this expands to more than {MAX_SIZE:,} operations, more than fsurf compiles",
+                at,
+            )
+
     def _check_count(self, name: str, lo: int, hi: int | None, got: int, at):
         if lo <= got and (hi is None or got <= hi):
             return
@@ -819,8 +1098,39 @@ class _Builder(Interpreter):
         raise self.fail(f"{name} takes {wanted}, got {got}", at)
 
     def _check_finite(self, expr: sympy.Expr, at):
+        self._check_size(expr, at)
         if expr.has(sympy.zoo, sympy.oo, -sympy.oo, sympy.nan):
             raise self.fail("this is infinite or undefined (a division by zero?)", at)
+
+    def _snippet(self, tree) -> str:
+        """The text a tree was parsed from, on one line."""
+        start, end = _extent(tree)
+        return " ".join(self.text[start:end].split())
+
+    def _check_real(self, value: sympy.Expr, tree, base=None, exponent=None) -> None:
+        """Refuse what sympy proves is not a real number (sqrt(-1), log(-1), (-8)^(1/3)), in one sentence.
+
+        F is real-valued: a negative number to a fractional power has no real
+        value, so a constant one is an error here (with the real root to type
+        instead) and x^(1/3) at negative x is NaN where it is rendered.
+        """
+        if value.is_finite is False or not (value.is_extended_real is False or value.has(sympy.I)):
+            return
+        what = self._snippet(tree)
+        if base is not None and base.is_Rational and base < 0 and exponent.is_Rational:
+            p, q, b = int(exponent.p), int(exponent.q), -base
+            if q % 2 == 0:
+                raise self.fail(f"{what} is not real: a negative number has no real root of even order", tree)
+            if q == 3:
+                root = f"cbrt({base})" + ("" if p == 1 else f"^{p}")
+            else:
+                root = ("-" if p % 2 else "") + f"{b}^({exponent})"
+            raise self.fail(f"{what} is not real; use {root}", tree)
+        name = str(tree.children[0]) if tree.data == "call" else None
+        domain = f" ({name} takes {_DOMAINS[name]})" if name in _DOMAINS else ""
+        if value.free_symbols:
+            raise self.fail(f"{what} is never real{domain}: fsurf computes with real numbers", tree)
+        raise self.fail(f"{what} is not real{domain}: fsurf computes with real numbers", tree)
 
     def _real(self, expr: sympy.Expr, at) -> float:
         if expr.is_Rational:  # rounded once, exactly (int / int is): repr(float) reads back as itself

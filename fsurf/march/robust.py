@@ -260,7 +260,9 @@ def _store(t_out, grad_out, evals_out, exhausted, i, hit):
 # together took twice as long as robust alone). Each writes t, ∇F and evaluations for every ray.
 
 
-def _march_robust(surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out, exhausted):
+def _march_robust(
+    surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out, exhausted
+):
     min_step, max_step, tol, max_steps = settings[0], settings[1], settings[2], int(settings[3])
     for i in prange(origins.shape[0]):
         ox, oy, oz, dx, dy, dz, t0, t1 = _segment(origins, directions, starts, ends, box, settings[4], i)
@@ -270,7 +272,9 @@ def _march_robust(surface, origins, directions, starts, ends, box, params, setti
         _store(t_out, grad_out, evals_out, exhausted, i, hit)
 
 
-def _march_newton(surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out, exhausted):
+def _march_newton(
+    surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out, exhausted
+):
     tol, max_steps = settings[2], int(settings[3])
     for i in prange(origins.shape[0]):
         ox, oy, oz, dx, dy, dz, t0, t1 = _segment(origins, directions, starts, ends, box, settings[4], i)
@@ -280,7 +284,9 @@ def _march_newton(surface, origins, directions, starts, ends, box, params, setti
         _store(t_out, grad_out, evals_out, exhausted, i, hit)
 
 
-def _march_monotone(surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out, exhausted):
+def _march_monotone(
+    surface, origins, directions, starts, ends, box, params, settings, t_out, grad_out, evals_out, exhausted
+):
     min_step, max_step, max_steps = settings[0], settings[1], int(settings[3])
     for i in prange(origins.shape[0]):
         ox, oy, oz, dx, dy, dz, t0, t1 = _segment(origins, directions, starts, ends, box, settings[4], i)
@@ -293,7 +299,18 @@ def _march_monotone(surface, origins, directions, starts, ends, box, params, set
 def _signature():
     f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
     return types.void(
-        surface_type, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, f8_2d, types.int64[::1], types.boolean[::1]
+        surface_type,
+        f8_2d,
+        f8_2d,
+        f8_1d,
+        f8_1d,
+        f8_1d,
+        f8_1d,
+        f8_1d,
+        f8_1d,
+        f8_2d,
+        types.int64[::1],
+        types.boolean[::1],
     )
 
 

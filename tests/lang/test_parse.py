@@ -14,7 +14,16 @@ from hypothesis import strategies as st
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting
-from fsurf.lang.words import ANIMATE_WORDS, BUILTIN_FUNCTIONS, CONSTANTS, KEYWORDS, MARCH_KEYS, METHODS, SETTINGS_KEYS
+from fsurf.lang.words import (
+    ANIMATE_WORDS,
+    BUILTIN_FUNCTIONS,
+    CONSTANTS,
+    KEYWORDS,
+    MARCH_KEYS,
+    METHODS,
+    RANGE_WORD,
+    SETTINGS_KEYS,
+)
 from fsurf.symbols import Cbrt, X, Y, Z, parameter
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -309,7 +318,7 @@ def test_parameter_in_use_must_stay_constant():
 
 
 def test_parameter_value_must_be_real():
-    assert where("a := sqrt(-1)")[0].startswith("this is not a finite real number")
+    assert where("a := sqrt(-1)")[0].startswith("sqrt(-1) is not real")
     assert where("a := 1e400")[0] == "this number is too large for a double (about 1.8e308 at most)"
     assert parse("a := 7.23588701629865e+303", Env())[0][0].value == 7.23588701629865e303  # near the top too
 
@@ -545,7 +554,7 @@ def test_keywords_match_the_grammar():
     found = set()
     for word in re.findall(r"^[A-Z_]+\.2: /([a-z_?]+)\\b/", grammar, re.M):
         found |= {word.replace("_?", "_"), word.replace("_?", "")}
-    assert found == set(KEYWORDS) | set(ANIMATE_WORDS)  # animate's words are keywords only inside it
+    assert found == set(KEYWORDS) | set(ANIMATE_WORDS) | {RANGE_WORD}  # animate's and in: keywords in one place
 
 
 def test_every_alias_has_one_method():
@@ -554,7 +563,7 @@ def test_every_alias_has_one_method():
     grammar = (ROOT / "grammar" / "fsurf.lark").read_text()
     rules = "\n".join(line.split("//")[0] for line in grammar.splitlines())
     aliases = set(re.findall(r"->\s*(\w+)", rules))
-    assert {"equation", "definition", "size", "call", "mul", "pow"} <= aliases
+    assert {"equation", "definition", "size", "call", "sum", "product", "pow"} <= aliases
     for alias in aliases:
         assert callable(getattr(_Builder, alias, None)), alias
         assert alias in _Builder.__dict__, alias
@@ -633,7 +642,7 @@ def test_crlf_line_endings():
         ("x)", "unexpected ')'", 1, 2),
         ("sin(x))", "unexpected ')'", 1, 7),
         ("x $ 2", "unexpected character '$'", 1, 3),
-        ("x = 2 < y", "unexpected character '<'", 1, 7),
+        ("x = 2 < y", "unexpected character '<': fsurf draws surfaces F = 0: there are no inequalities", 1, 7),
         ("x 2", "missing operator before '2'", 1, 3),
         ("sin(x) 2.5", "missing operator before '2.5'", 1, 8),
         ("(x + 1) 3", "missing operator before '3'", 1, 9),
