@@ -78,10 +78,16 @@ class Result:
 
 
 def render_task(task: Task, progress: Callable[[float], None] | None = None) -> Result:
-    """Parse the task's text from scratch and render it (what every worker runs)."""
+    """Parse the task's text from scratch and render it (what every worker runs).
+
+    A task of another kind (fsurf.app.mesh's blocks) has its own `run(progress)`
+    and `run_scene(scene)`; it travels and is dispatched the same way.
+    """
     from fsurf.render import render_scene
     from fsurf.scene import scene_from_text
 
+    if hasattr(task, "run"):
+        return task.run(progress)
     scene = scene_from_text(task.text, source=task.source)
     return _result(render_scene(scene, progress=progress, window=task.window), task.aovs)
 
@@ -350,6 +356,8 @@ def _render_shipped(task: Task, files: tuple[DataFile, ...], contents) -> Result
             scene = scene_from_text(task.text, source=task.source)
         finally:
             os.chdir(cwd)
+    if hasattr(task, "run_scene"):
+        return task.run_scene(scene)
     return _result(render_scene(scene, window=task.window), task.aovs)
 
 

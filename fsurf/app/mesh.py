@@ -1,0 +1,438 @@
+"""equation text or Scene → Mesh: triangles on F = 0, for 3D printing, CAD and other renderers.
+
+The box is cut into a lattice of cells, the finest cell being the box's
+longest side / resolution. An octree of interval bounds finds the cells that
+may hold the surface (fsurf.mesh.cells): no cell the surface passes through is
+skipped, and space proven empty is never sampled. Those cells are contoured
+at the finest level (adaptive in cost, uniform in output: no cracks between
+cells of different sizes to patch) by Manifold Dual Contouring: one vertex per
+piece of each cell's patch (fsurf.mesh.table), placed by a QEF of the exact
+crossings and normals, so the edges and corners of max/min/abs stay sharp,
+then moved onto F = 0 by Newton along ∇F to `tol`. Quads are split along
+their shorter diagonal and face F > 0.
+
+The lattice is processed in blocks of BLOCK³ cells. A block's vertices are
+named by global keys (cell and piece), so blocks computed apart (in this
+process, in worker processes, or on a Dask cluster) stitch together
+exactly; the whole mesh is held only once, at the end, because the mesh
+library writes whole meshes. Files are written through trimesh (stl, ply,
+obj, glb, off): a well-kept, pure-Python library that reads back what it
+writes and checks watertightness.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from fsurf.atomic import atomic_write
+from fsurf.errors import FsurfError
+
+if TYPE_CHECKING:
+    from fsurf.lang.statements import Env
+
+FORMATS = (".stl", ".ply", ".obj", ".glb", ".off")
+DEFAULT_RESOLUTION = 128
+MAX_RESOLUTION = 4096  # cells an axis: beyond it the lattice's keys and the mesh outgrow memory
+BLOCK = 64  # cells a side of one block (a power of two): each costs ~10 ms of calls and numpy besides its work
+BLOCKS_PER_TASK = 2  # blocks a worker process takes at once
+IN_FLIGHT_PER_THREAD = 2  # blocks queued per thread: memory holds only these besides the results
+LEAF = 2  # the octree's smallest node, in cells: its cells are sampled at their corners (an interval
+# evaluation costs 20-30 point evaluations, more than sampling the corners of the cells it would rule out)
+
+_UNSET = object()  # bounds not given: the scene's own
+
+
+@dataclass
+class Mesh:
+    """A triangle mesh: vertices (V, 3) float64, faces (F, 3) int64 (counter-clockwise seen from F > 0),
+    normals (V, 3) float64 unit ∇F/|∇F| at each vertex, and stats (counts and seconds)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+    def trimesh(self):
+        """The mesh as a trimesh.Trimesh (vertices and faces as they are, normals attached)."""
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, vertex_normals=self.normals, process=False)
+
+    def save(self, path) -> None:
+        """Write the mesh; the format follows the extension (.stl .ply .obj .glb .off), written whole or not at all."""
+        path = Path(path)
+        ext = check_format(path)
+        data = self.trimesh().export(file_type=ext[1:])
+        atomic_write(path, data.encode() if isinstance(data, str) else data)
+
+
+def check_format(path) -> str:
+    """The mesh format of a file name's extension; a clear error for any other."""
+    ext = Path(path).suffix.lower()
+    if ext not in FORMATS:
+        shown = ext or "no extension"
+        raise FsurfError(f"cannot write a mesh as '{shown}' ({Path(path).name}): use one of {', '.join(FORMATS)}")
+    return ext
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The lattice: its box, cells per axis, cell size, and whether the box faces close the surface."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    cells: tuple[int, int, int]
+    cap: bool
+
+    @property
+    def size(self) -> np.ndarray:
+        return (np.array(self.hi) - np.array(self.lo)) / np.array(self.cells)
+
+    def array(self) -> np.ndarray:
+        return np.array([*self.lo, *self.hi, *self.size, float(self.cap)], dtype=np.float64)
+
+    def n(self) -> np.ndarray:
+        return np.array(self.cells, dtype=np.int64)
+
+
+def make_grid(bounds, resolution, cap: bool) -> Grid:
+    """Cells of side longest / resolution (each axis rounded up to whole cells that fill the box exactly)."""
+    if bounds is None:
+        raise FsurfError("a mesh needs bounds (the box to mesh in), e.g. --bounds -1:1")
+    if isinstance(resolution, bool) or not float(resolution).is_integer():
+        raise FsurfError(f"the resolution is a whole number of cells, got {resolution}")
+    resolution = int(resolution)
+    if not 1 <= resolution <= MAX_RESOLUTION:
+        raise FsurfError(
+            f"the resolution must be from 1 to {MAX_RESOLUTION} cells a side, got {resolution}"
+            + (" (too large to hold in memory)" if resolution > MAX_RESOLUTION else "")
+        )
+    lo = tuple(float(a) for a, _ in bounds)
+    hi = tuple(float(b) for _, b in bounds)
+    sides = [b - a for a, b in zip(lo, hi, strict=True)]
+    cell = max(sides) / resolution
+    cells = tuple(max(1, math.ceil(s / cell - 1e-9)) for s in sides)
+    return Grid(lo, hi, cells, bool(cap))
+
+
+@dataclass
+class Prepared:
+    """What a block needs: the kernels, their parameters, the grid and the tolerance."""
+
+    surface: object
+    interval: object
+    params: np.ndarray
+    grid: Grid
+    tol: float
+
+
+def prepare(scene, resolution, cap: bool) -> Prepared:
+    """Compile (or load) the scene's point and interval kernels for meshing."""
+    import sympy
+
+    from fsurf.fourier.spec import resolve_boxes
+    from fsurf.kernels.cache import load_generated
+    from fsurf.kernels.interval import generate_source
+    from fsurf.kernels.surface import compile_surface
+
+    if scene.equation is None:
+        raise FsurfError("there is no equation to mesh")
+    scene.check()
+    grid = make_grid(scene.bounds, resolution, cap)
+    equation = scene.equation
+    names = equation.parameters
+    expr = resolve_boxes(equation.expr, scene.bounds)
+    surface = compile_surface(expr, names, equation.text)
+    try:
+        source = generate_source(expr, (sympy.S.Zero,) * 3, names, equation.text)  # F's bounds alone
+        interval = load_generated(source, "interval").interval
+    except FsurfError as err:
+        raise FsurfError(f"meshing needs interval bounds of F, and {err}") from None
+    params = surface.parameter_array(scene.env.parameters)
+    return Prepared(surface.surface, interval, params, grid, scene.march_settings().tol)
+
+
+@dataclass
+class BlockResult:
+    """One block's share: its cells' vertices, its edges' quads, its fans, and counts."""
+
+    keys: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    quads: np.ndarray
+    triangles: np.ndarray
+    extra_keys: np.ndarray
+    extra_positions: np.ndarray
+    extra_normals: np.ndarray
+    counts: dict
+
+
+def candidate_blocks(prep: Prepared, block: int) -> np.ndarray:
+    """The lowest cells (B, 3) of the blocks whose interval bounds allow the surface."""
+    from fsurf.mesh import cells as meshcells
+
+    n = prep.grid.n()
+    top = block
+    while top < n.max():
+        top *= 2
+    return meshcells.candidates(prep.interval, prep.params, prep.grid.array(), n, np.zeros(3, np.int64), n, top, block)
+
+
+def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
+    """The vertices and faces a block of cells owns (see fsurf.mesh.cells)."""
+    from fsurf.mesh import cells as meshcells
+    from fsurf.mesh import table as meshtable
+
+    _, sample, vertices, faces, fans = meshcells.load()
+    components, component_of, arcs = meshtable.cell_tables()
+    partner, arc = meshtable.face_tables()
+    grid, n = prep.grid.array(), np.append(prep.grid.n(), block)
+    b0 = np.asarray(origin, dtype=np.int64)
+    base = b0 - 1
+    r0, r1 = np.maximum(base, 0), np.minimum(b0 + block, n[:3])
+    leaves = meshcells.candidates(prep.interval, prep.params, grid, n, r0, r1, block, LEAF)
+    cells = (leaves[:, None, :] + meshcells.offsets(LEAF)[None]).reshape(-1, 3)
+    cells = np.ascontiguousarray(cells[np.all((cells >= r0) & (cells < r1), axis=1)])
+    size = block + 2
+    values, _ = sample(prep.surface, prep.params, grid, n, base, cells, size)
+    mask = np.zeros((size, size, size), dtype=np.uint8)
+    local = cells - base
+    mask[local[:, 0], local[:, 1], local[:, 2]] = 1
+    owned = np.all(cells >= b0, axis=1).astype(np.uint8)
+    keys, positions, normals, projected = vertices(
+        prep.surface, prep.params, grid, n, base, values, cells, owned, components, component_of, prep.tol
+    )
+    quads, tube, edges, dropped = faces(values, base, n, cells, owned, mask, component_of, arcs)
+    keep = dropped == 0
+    triangles, extra_keys, extra_positions, extra_normals = fans(
+        prep.surface, prep.params, grid, n, base, values, quads, (tube & keep).astype(np.uint8), edges, arcs,
+        partner, arc, prep.tol,
+    )  # fmt: skip
+    plain = keep & (tube == 0)
+    counts = {
+        "cells_tested": int(cells.shape[0]),
+        "cells_owned": int(owned.sum()),
+        "vertices": int(keys.size),
+        "unprojected": int(keys.size - projected.sum()),
+        "quads": int(plain.sum()),
+        "tube_fans": int((tube & keep).sum()),
+        "quads_dropped": int(dropped.sum()),
+    }
+    return BlockResult(
+        keys, positions, normals, np.ascontiguousarray(quads[plain]), triangles, extra_keys, extra_positions,
+        extra_normals, counts,
+    )  # fmt: skip
+
+
+def mesh(
+    source,
+    *,
+    bounds=_UNSET,
+    resolution: int = DEFAULT_RESOLUTION,
+    cap: bool = False,
+    env: Env | None = None,
+    workers: int | None = 1,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    block: int = BLOCK,
+) -> Mesh:
+    """Mesh an equation's surface inside its bounds: a Mesh (vertices, faces, normals).
+
+    `source` is equation text (definitions, parameters and scene statements
+    may precede it) or a Scene; `bounds` as for `render` (a pair, three
+    pairs; the text's own bounds statement otherwise, else -5:5). The finest
+    cell is the box's longest side / `resolution`. `cap` closes the surface
+    on the box's faces, so a surface the box cuts becomes a solid. `workers`
+    (1: this process, with numba's threads; N: N local processes) and
+    `scheduler` (a Dask address) spread the blocks; `progress(done, total)`
+    hears of each block.
+    """
+    from fsurf.scene import Scene, normalise_bounds, scene_from_text
+
+    start = time.perf_counter()
+    text = None if isinstance(source, Scene) else str(source)
+    scene = source if isinstance(source, Scene) else scene_from_text(text, env)
+    if bounds is not _UNSET:
+        scene = scene.set("bounds", normalise_bounds(bounds))
+    if scene.equation is None:
+        raise FsurfError("there is no equation to mesh")
+    if scene.bounds is None:
+        raise FsurfError("a mesh needs bounds (the box to mesh in), e.g. --bounds -1:1; 'bounds none' cannot be meshed")
+    if block < 2 or block & (block - 1):
+        raise FsurfError(f"the block size must be a power of two, got {block}")
+    prep = prepare(scene, resolution, cap)
+    from fsurf.mesh import cells as meshcells
+    from fsurf.mesh import join as meshjoin
+
+    meshcells.load()
+    meshjoin.load()
+    compile_s = time.perf_counter() - start
+    t0 = time.perf_counter()
+    origins = candidate_blocks(prep, block)
+    if scheduler or (workers is not None and workers != 1):
+        if text is None:
+            raise FsurfError("meshing in worker processes needs the scene as text")
+        results = _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress)
+    else:
+        results = _threaded(prep, origins, block, progress)
+    t1 = time.perf_counter()
+    out = assemble(results)
+    out.stats.update(
+        blocks=int(len(origins)),
+        cells=list(prep.grid.cells),
+        cell_size=float(prep.grid.size.max()),
+        compile_s=compile_s,
+        blocks_s=t1 - t0,
+        assemble_s=time.perf_counter() - t1,
+        total_s=time.perf_counter() - start,
+    )
+    return out
+
+
+def assemble(results: list[BlockResult]) -> Mesh:
+    """The blocks' pieces as one mesh: keys → indices, quads split along their shorter diagonal (fsurf.mesh.join).
+
+    The blocks' arrays are let go of as they are gathered (the list is emptied),
+    so memory holds the mesh about twice at most, not three times.
+    """
+    from fsurf.mesh import join as meshjoin
+
+    counts: dict[str, int] = {}
+    for r in results:
+        for name, value in r.counts.items():
+            counts[name] = counts.get(name, 0) + value
+    keys = _gather(results, "keys", (0,), np.int64)
+    positions = _gather(results, "positions", (0, 3), np.float64)
+    normals = _gather(results, "normals", (0, 3), np.float64)
+    extra_keys = _gather(results, "extra_keys", (0,), np.int64)
+    if extra_keys.size:  # fan vertices are made by each block that needs them: keep one of each
+        extra_keys, first = np.unique(extra_keys, return_index=True)
+        keys = np.concatenate([keys, extra_keys])
+        positions = np.concatenate([positions, _gather(results, "extra_positions", (0, 3), np.float64)[first]])
+        normals = np.concatenate([normals, _gather(results, "extra_normals", (0, 3), np.float64)[first]])
+    quads = _gather(results, "quads", (0, 4), np.int64)
+    fans = _gather(results, "triangles", (0, 3), np.int64)
+    results.clear()
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = np.ascontiguousarray(keys[order])
+    vertex_count = keys.size
+    del keys
+    faces, lost = meshjoin.join(sorted_keys, order, quads, fans, positions)
+    del quads, fans, sorted_keys, order
+    # drop vertices no face uses (a piece whose quads all lie on the box's faces) and renumber
+    used = np.zeros(vertex_count, dtype=bool)
+    used[faces.ravel()] = True
+    if not used.all():
+        renumber = np.cumsum(used) - 1
+        faces = renumber[faces]
+        positions, normals = positions[used], normals[used]
+    vertices = positions
+    bad = ~np.all(np.isfinite(normals), axis=1)
+    if bad.any():  # no gradient there (a singular point): the mean of its faces' normals
+        tri = vertices[faces]
+        face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        summed = np.zeros_like(vertices)
+        for c in range(3):
+            np.add.at(summed, faces[:, c], face_normals)
+        length = np.linalg.norm(summed[bad], axis=1, keepdims=True)
+        normals[bad] = np.where(length > 0, summed[bad] / np.where(length > 0, length, 1), 0.0)
+    stats = dict(counts, faces_lost=lost, triangles=int(faces.shape[0]), vertices_used=int(vertices.shape[0]))
+    return Mesh(np.ascontiguousarray(vertices), np.ascontiguousarray(faces), np.ascontiguousarray(normals), stats)
+
+
+def _gather(results: list[BlockResult], name: str, empty: tuple, dtype) -> np.ndarray:
+    """One field of every block, concatenated; the blocks' own arrays are dropped."""
+    parts = [getattr(r, name) for r in results]
+    for r in results:
+        setattr(r, name, None)
+    return np.concatenate(parts + [np.empty(empty, dtype)])
+
+
+def _threaded(prep: Prepared, origins, block: int, progress) -> list[BlockResult]:
+    """The blocks on one thread per core (numba's count), at most IN_FLIGHT_PER_THREAD each in flight."""
+    import concurrent.futures
+
+    import numba
+
+    threads = max(1, numba.get_num_threads())
+    results: list[BlockResult] = []
+    if threads == 1 or len(origins) <= 1:
+        for done, origin in enumerate(origins, 1):
+            results.append(mesh_block(prep, origin, block))
+            if progress is not None:
+                progress(done, len(origins))
+        return results
+    pending = iter(origins)
+    with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+        running = set()
+        try:
+            while True:
+                while len(running) < IN_FLIGHT_PER_THREAD * threads:
+                    origin = next(pending, None)
+                    if origin is None:
+                        break
+                    running.add(pool.submit(mesh_block, prep, origin, block))
+                if not running:
+                    return results
+                done, running = concurrent.futures.wait(running, return_when=concurrent.futures.FIRST_COMPLETED)
+                for future in done:
+                    results.append(future.result())
+                if progress is not None:
+                    progress(len(results), len(origins))
+        finally:
+            for future in running:
+                future.cancel()
+
+
+def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress):
+    """The blocks as tasks for fsurf.app.batch: local worker processes or a Dask cluster."""
+    from fsurf.app import batch
+
+    bounds = "bounds " + ", ".join(f"{lo!r}:{hi!r}" for lo, hi in scene.bounds)
+    script = f"{text}\n{bounds}"
+    tasks = [
+        MeshTask(script, resolution=int(resolution), cap=bool(cap), block=block, origins=tuple(map(tuple, chunk)))
+        for chunk in np.array_split(origins, max(1, math.ceil(len(origins) / BLOCKS_PER_TASK)))
+        if len(chunk)
+    ]
+    total, done, results = len(origins), 0, []
+    for task, result in batch.run(tasks, workers=workers, scheduler=scheduler):
+        results.extend(result)
+        done += len(task.origins)
+        if progress is not None:
+            progress(done, total)
+    return results
+
+
+@dataclass(frozen=True)
+class MeshTask:
+    """Blocks of a mesh for fsurf.app.batch: the scene as text (with its bounds) and the blocks' lowest cells."""
+
+    text: str
+    source: str = "<mesh>"
+    resolution: int = DEFAULT_RESOLUTION
+    cap: bool = False
+    block: int = BLOCK
+    origins: tuple = ()
+    key: object = None
+
+    def run(self, progress=None) -> list[BlockResult]:
+        from fsurf.scene import scene_from_text
+
+        return self.run_scene(scene_from_text(self.text, source=self.source), progress)
+
+    def run_scene(self, scene, progress=None) -> list[BlockResult]:
+        prep = prepare(scene, self.resolution, self.cap)
+        out = []
+        for origin in self.origins:
+            if progress is not None:
+                progress(len(out) / len(self.origins))
+            out.append(mesh_block(prep, origin, self.block))
+        return out

@@ -1,0 +1,704 @@
+"""one block of cells + surface and interval kernels → its vertices and faces, compiled with numba.
+
+Each stage is serial and releases the GIL: fsurf.app.mesh runs blocks side by side on threads.
+
+The finest cells form a lattice over the box (n cells an axis, corners shared).
+A block is B×B×B cells; its work, in four compiled stages:
+
+1. `candidates`: an octree over the block (and the one layer of cells below
+   it that its faces reach): a node whose interval bounds of F exclude 0 is
+   dropped whole, so empty space costs one interval evaluation per node.
+2. `sample`: F at the corners of the remaining cells, on the lattice, so two
+   blocks that share a corner read the same bits.
+3. `vertices`: in each cell one vertex per piece of its patch (fsurf.mesh.table):
+   the crossing of each sign-changing edge by bracketed Newton along the edge,
+   the QEF of those points and their exact normals (mass-point biased,
+   eigenvalues under EIG_CUT of the largest dropped), clamped to the cell,
+   then moved onto F = 0 along ∇F by bracketed Newton inside the cell. Where
+   that line leaves the cell before it meets F = 0 (parts about a cell thin),
+   the same from the crossings' mass point; failing that, the vertex is the
+   crossing nearest the QEF point, nudged NUDGE of a cell into the cell (on
+   F = 0 to that, but it cuts sharp features: counted as `unprojected`).
+4. `faces`: a quad per sign-changing edge the block owns (its lower corner in
+   the block), through the pieces of its four cells that hold the edge, turned
+   so its normal points to F > 0. Where two neighbouring pieces meet along two
+   arcs of their shared face (a tube thinner than a cell), the quad becomes a
+   fan around the edge's crossing with a vertex on each such arc, which keeps
+   every edge of the mesh in exactly two triangles.
+
+Vertices are named by global keys (cell, piece; face, arc; edge), so blocks
+computed apart, in any process, stitch together exactly. With `cap`, F is
+max(F, box distance): the surface closes on the box faces. F undefined (NaN)
+counts as outside, F = 0 as outside.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from numba import njit, types
+
+from fsurf.jitcache import compiled_modules
+from fsurf.kernels.signatures import interval_type, surface_type
+
+EIG_CUT = 0.02  # QEF eigenvalues below this share of the largest are dropped (flat directions)
+MARGIN = 1e-7  # QEF points stay this share of a cell inside it, so two cells' vertices never coincide
+NUDGE = 1e-8  # a fallback vertex: a crossing moved this share of the way to its cell's (face's) centre
+ROOT_ITERS = 80  # safeguarded Newton/bisection iterations per root
+JACOBI_SWEEPS = 8
+
+_jit = functools.partial(njit, nogil=True, error_model="numpy")
+
+# `grid`: float64[10] = lo (3), hi (3), cell size (3), cap (0/1); `n`: int64[4] cells per axis, then the
+# block side (keys number cells block by block, see _lin).
+
+
+@_jit(inline="always")
+def _coord(grid, n, axis, i):
+    """The lattice coordinate i on an axis: exactly the box's faces at 0 and n."""
+    if i >= n[axis]:
+        return grid[3 + axis]
+    return grid[axis] + i * grid[6 + axis]
+
+
+@_jit
+def _value(surface, params, grid, x, y, z):
+    """G and ∇G: F, or with the cap max(F, distance outside the box)."""
+    f, fx, fy, fz = surface(x, y, z, params)
+    if grid[9] == 0.0:
+        return f, fx, fy, fz
+    d, gx, gy, gz = -math.inf, 0.0, 0.0, 0.0
+    p = (x, y, z)
+    for axis in range(3):
+        below = grid[axis] - p[axis]
+        above = p[axis] - grid[3 + axis]
+        if below > d:
+            d, gx, gy, gz = below, -1.0 * (axis == 0), -1.0 * (axis == 1), -1.0 * (axis == 2)
+        if above > d:
+            d, gx, gy, gz = above, 1.0 * (axis == 0), 1.0 * (axis == 1), 1.0 * (axis == 2)
+    if d > 0.0 or not (f - f == 0.0) or d >= f:
+        return d, gx, gy, gz
+    return f, fx, fy, fz
+
+
+@_jit(inline="always")
+def _negative(v):
+    return v < 0.0  # NaN and 0 count as outside
+
+
+# --- 1. the octree ---------------------------------------------------------------
+
+
+@_jit
+def _may_hold(interval, params, grid, n, i0, i1, j0, j1, k0, k1):
+    """Whether G may be 0 in the cells [i0, i1) × [j0, j1) × [k0, k1)."""
+    xlo, xhi = _coord(grid, n, 0, i0), _coord(grid, n, 0, i1)
+    ylo, yhi = _coord(grid, n, 1, j0), _coord(grid, n, 1, j1)
+    zlo, zhi = _coord(grid, n, 2, k0), _coord(grid, n, 2, k1)
+    r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
+    flo, fhi = r[0], r[1]
+    if not (flo <= fhi):
+        return False  # undefined everywhere in the cells
+    if grid[9] != 0.0:
+        # with the cap G = max(F, d), d ≤ 0 in the box and 0 on its faces
+        on_face = i0 == 0 or j0 == 0 or k0 == 0 or i1 == n[0] or j1 == n[1] or k1 == n[2]
+        return flo <= 0.0 and (fhi >= 0.0 or on_face)
+    return flo <= 0.0 <= fhi
+
+
+def _level(interval, params, grid, n, r0, r1, nodes, s):
+    """1 for each node `s` cells wide (cut to [r0, r1)) whose bounds allow G = 0."""
+    keep = np.zeros(nodes.shape[0], dtype=np.uint8)
+    for q in range(nodes.shape[0]):
+        i0, j0, k0 = max(nodes[q, 0], r0[0]), max(nodes[q, 1], r0[1]), max(nodes[q, 2], r0[2])
+        i1, j1, k1 = min(nodes[q, 0] + s, r1[0]), min(nodes[q, 1] + s, r1[1]), min(nodes[q, 2] + s, r1[2])
+        if i0 < i1 and j0 < j1 and k0 < k1:
+            if _may_hold(interval, params, grid, n, i0, i1, j0, j1, k0, k1):
+                keep[q] = 1
+    return keep
+
+
+_CHILDREN = np.array([[c & 1, (c >> 1) & 1, c >> 2] for c in range(8)], dtype=np.int64)
+
+
+def offsets(size: int) -> np.ndarray:
+    """(size³, 3): the cells of a node `size` cells wide, from its lowest."""
+    r = np.arange(size, dtype=np.int64)
+    return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def candidates(interval, params, grid, n, r0, r1, size, stop):
+    """The nodes `stop` cells wide in [r0, r1) (per axis) whose interval bounds allow G = 0: (M, 3) their
+    lowest cells' global indices (stop = 1: the cells themselves).
+
+    Nodes start `size` cells wide, aligned to multiples of it, and halve
+    level by level (an octree, breadth first).
+    """
+    level = load()[0]
+    r0, r1 = np.asarray(r0, dtype=np.int64), np.asarray(r1, dtype=np.int64)
+    starts = (r0 // size) * size
+    axes = [np.arange(starts[a], r1[a], size, dtype=np.int64) for a in range(3)]
+    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    s = size
+    while True:
+        nodes = nodes[level(interval, params, grid, n, r0, r1, np.ascontiguousarray(nodes), s) != 0]
+        if s <= stop:
+            return np.ascontiguousarray(nodes)
+        s //= 2
+        nodes = (nodes[:, None, :] + s * _CHILDREN[None]).reshape(-1, 3)
+        nodes = nodes[np.all((nodes < r1) & (nodes + s > r0), axis=1)]
+
+
+# --- 2. corner samples -------------------------------------------------------------
+
+
+def _sample(surface, params, grid, n, base, cells, size):
+    """G at the corners of `cells`, in a dense (size)³ array indexed from `base`; (values, sampled)."""
+    need = np.zeros((size, size, size), dtype=np.uint8)
+    for q in range(cells.shape[0]):
+        for c in range(8):
+            need[
+                cells[q, 0] - base[0] + (c & 1),
+                cells[q, 1] - base[1] + ((c >> 1) & 1),
+                cells[q, 2] - base[2] + (c >> 2),
+            ] = 1
+    flat = np.flatnonzero(need.ravel())
+    values = np.full((size, size, size), np.nan)
+    out = values.ravel()
+    for q in range(flat.size):
+        li, lj, lk = flat[q] // (size * size), (flat[q] // size) % size, flat[q] % size
+        x = _coord(grid, n, 0, base[0] + li)
+        y = _coord(grid, n, 1, base[1] + lj)
+        z = _coord(grid, n, 2, base[2] + lk)
+        out[flat[q]] = _value(surface, params, grid, x, y, z)[0]
+    return values, need
+
+
+# --- roots, QEF, projection ----------------------------------------------------------
+
+
+@_jit
+def _root(surface, params, grid, ox, oy, oz, dx, dy, dz, ta, fa, tb, fb, tol):
+    """A sign change of G on o + t d between ta and tb (fa, fb on opposite sides of 0; NaN is outside):
+    safeguarded Newton from the end nearer 0, bisection where Newton leaves the bracket.
+    Returns (t, G, Gx, Gy, Gz) at the last finite point."""
+    neg_a = _negative(fa)
+    if fa - fa == 0.0 and (not (fb - fb == 0.0) or abs(fa) <= abs(fb)):
+        c = ta
+    else:
+        c = tb
+    g, gx, gy, gz = _value(surface, params, grid, ox + c * dx, oy + c * dy, oz + c * dz)
+    best_t, best = c, (g, gx, gy, gz)
+    lo, hi = min(ta, tb), max(ta, tb)
+    neg_lo = neg_a if ta <= tb else not neg_a
+    for _ in range(ROOT_ITERS):
+        if g == 0.0 or hi - lo <= tol:
+            break
+        slope = gx * dx + gy * dy + gz * dz
+        t = c - g / slope if slope != 0.0 and g - g == 0.0 else math.nan
+        if not (lo < t < hi):
+            t = 0.5 * (lo + hi)
+        g, gx, gy, gz = _value(surface, params, grid, ox + t * dx, oy + t * dy, oz + t * dz)
+        moved = abs(t - c)
+        c = t
+        if g - g == 0.0:
+            best_t, best = t, (g, gx, gy, gz)
+        if _negative(g) == neg_lo:
+            lo = t
+        else:
+            hi = t
+        if moved <= tol * 0.5 and g - g == 0.0:
+            break
+    return best_t, best[0], best[1], best[2], best[3]
+
+
+@_jit
+def _jacobi(a, vectors, values):
+    """Eigenvalues and eigenvectors (columns) of a symmetric 3×3 matrix `a` (overwritten)."""
+    for i in range(3):
+        for j in range(3):
+            vectors[i, j] = 1.0 if i == j else 0.0
+    for _ in range(JACOBI_SWEEPS):
+        off = a[0, 1] ** 2 + a[0, 2] ** 2 + a[1, 2] ** 2
+        if off <= 1e-24 * (a[0, 0] ** 2 + a[1, 1] ** 2 + a[2, 2] ** 2):  # off-diagonal under 1e-12
+            break
+        for p in range(2):
+            for q in range(p + 1, 3):
+                if a[p, q] == 0.0:
+                    continue
+                theta = (a[q, q] - a[p, p]) / (2.0 * a[p, q])
+                t = math.copysign(1.0, theta) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(3):
+                    akp, akq = a[k, p], a[k, q]
+                    a[k, p], a[k, q] = c * akp - s * akq, s * akp + c * akq
+                for k in range(3):
+                    apk, aqk = a[p, k], a[q, k]
+                    a[p, k], a[q, k] = c * apk - s * aqk, s * apk + c * aqk
+                for k in range(3):
+                    vkp, vkq = vectors[k, p], vectors[k, q]
+                    vectors[k, p], vectors[k, q] = c * vkp - s * vkq, s * vkp + c * vkq
+    for i in range(3):
+        values[i] = a[i, i]
+
+
+@_jit
+def _qef(points, normals, count, cell_lo, cell_hi, a, vectors, values, x):
+    """Into x: the point nearest the planes (point, normal) in the least-squares sense, biased to their mass
+    point along flat directions, clamped inside the cell box. a, vectors, values: scratch."""
+    mx = my = mz = 0.0
+    for i in range(count):
+        mx += points[i, 0] / count
+        my += points[i, 1] / count
+        mz += points[i, 2] / count
+    a[:, :] = 0.0
+    r0 = r1 = r2 = 0.0
+    for i in range(count):
+        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        if not (nx - nx == 0.0 and ny - ny == 0.0 and nz - nz == 0.0) or nx * nx + ny * ny + nz * nz == 0.0:
+            continue
+        dist = nx * (points[i, 0] - mx) + ny * (points[i, 1] - my) + nz * (points[i, 2] - mz)
+        r0 += nx * dist
+        r1 += ny * dist
+        r2 += nz * dist
+        a[0, 0] += nx * nx
+        a[0, 1] += nx * ny
+        a[0, 2] += nx * nz
+        a[1, 1] += ny * ny
+        a[1, 2] += ny * nz
+        a[2, 2] += nz * nz
+    a[1, 0], a[2, 0], a[2, 1] = a[0, 1], a[0, 2], a[1, 2]
+    _jacobi(a, vectors, values)
+    top = max(values[0], values[1], values[2])
+    x[0], x[1], x[2] = mx, my, mz
+    if top > 0.0:
+        for e in range(3):
+            if values[e] > EIG_CUT * top:
+                proj = (vectors[0, e] * r0 + vectors[1, e] * r1 + vectors[2, e] * r2) / values[e]
+                for k in range(3):
+                    x[k] += proj * vectors[k, e]
+    for k in range(3):
+        x[k] = min(max(x[k], cell_lo[k]), cell_hi[k])
+
+
+@_jit
+def _project(surface, params, grid, q, box_lo, box_hi, flat_axis, tol):
+    """q moved onto G = 0 along ∇G(q) (its `flat_axis` component dropped: -1 keeps all) within the box,
+    by bracketed Newton: (x, y, z, G, Gx, Gy, Gz, moved). moved is False where the line finds no sign change."""
+    g, gx, gy, gz = _value(surface, params, grid, q[0], q[1], q[2])
+    if g == 0.0:
+        return q[0], q[1], q[2], g, gx, gy, gz, True
+    dx = 0.0 if flat_axis == 0 else gx
+    dy = 0.0 if flat_axis == 1 else gy
+    dz = 0.0 if flat_axis == 2 else gz
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if not (length > 0.0 and length < math.inf and g - g == 0.0):
+        return q[0], q[1], q[2], g, gx, gy, gz, False
+    # the segment of the line inside the box, towards the side where G has the other sign
+    towards = (-1.0 if g > 0.0 else 1.0) / length
+    dx, dy, dz = towards * dx, towards * dy, towards * dz
+    far = math.inf
+    for k in range(3):
+        step = dx if k == 0 else (dy if k == 1 else dz)
+        if step > 0.0:
+            far = min(far, (box_hi[k] - q[k]) / step)
+        elif step < 0.0:
+            far = min(far, (box_lo[k] - q[k]) / step)
+    if not (far > 0.0 and far < math.inf):
+        return q[0], q[1], q[2], g, gx, gy, gz, False
+    fe = _value(surface, params, grid, q[0] + far * dx, q[1] + far * dy, q[2] + far * dz)[0]
+    if _negative(fe) == _negative(g):
+        return q[0], q[1], q[2], g, gx, gy, gz, False
+    t, g2, gx2, gy2, gz2 = _root(surface, params, grid, q[0], q[1], q[2], dx, dy, dz, 0.0, g, far, fe, tol)
+    return q[0] + t * dx, q[1] + t * dy, q[2] + t * dz, g2, gx2, gy2, gz2, True
+
+
+@_jit
+def _crossing(surface, params, grid, n, values, base, i, j, k, axis, tol):
+    """The crossing on the lattice edge from corner (i, j, k) along `axis`: (x, y, z, nx, ny, nz), normal unit."""
+    size = values.shape[0]
+    li, lj, lk = i - base[0], j - base[1], k - base[2]
+    fa = values[li, lj, lk]
+    fb = values[li + (axis == 0), lj + (axis == 1), lk + (axis == 2)]
+    ox, oy, oz = _coord(grid, n, 0, i), _coord(grid, n, 1, j), _coord(grid, n, 2, k)
+    ex = _coord(grid, n, 0, i + (axis == 0)) - ox
+    ey = _coord(grid, n, 1, j + (axis == 1)) - oy
+    ez = _coord(grid, n, 2, k + (axis == 2)) - oz
+    length = abs(ex + ey + ez)
+    t, g, gx, gy, gz = _root(surface, params, grid, ox, oy, oz, ex, ey, ez, 0.0, fa, 1.0, fb, tol / length)
+    norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if not (norm > 0.0 and norm < math.inf):
+        # no usable gradient (a singular point, or F undefined past here): the edge's own direction
+        sign = 1.0 if _negative(fa) else -1.0
+        gx, gy, gz, norm = sign * ex, sign * ey, sign * ez, length
+    _ = size
+    return ox + t * ex, oy + t * ey, oz + t * ez, gx / norm, gy / norm, gz / norm
+
+
+# --- 3. vertices -------------------------------------------------------------------------
+
+
+@_jit(inline="always")
+def _config(values, li, lj, lk):
+    c = 0
+    for corner in range(8):
+        if _negative(values[li + (corner & 1), lj + ((corner >> 1) & 1), lk + (corner >> 2)]):
+            c |= 1 << corner
+    return c
+
+
+@_jit(inline="always")
+def _edge_start(edge):
+    """(axis, di, dj, dk): a local edge's axis and its low corner's offset in the cell."""
+    axis = edge // 4
+    u, v = edge & 1, (edge >> 1) & 1
+    if axis == 0:
+        return axis, 0, u, v
+    if axis == 1:
+        return axis, u, 0, v
+    return axis, u, v, 0
+
+
+def _vertices(surface, params, grid, n, base, values, cells, owned, components, component_of, tol):
+    """One vertex per patch piece of each owned cell: (keys, positions, normals, projected).
+
+    Each sign-changing edge's crossing is found once and read by every cell around it.
+    """
+    size = values.shape[0]
+    counts = np.zeros(cells.shape[0] + 1, dtype=np.int64)
+    marked = np.zeros(3 * size * size * size, dtype=np.uint8)
+    for q in range(cells.shape[0]):
+        if owned[q]:
+            li, lj, lk = cells[q, 0] - base[0], cells[q, 1] - base[1], cells[q, 2] - base[2]
+            c = _config(values, li, lj, lk)
+            counts[q + 1] = components[c]
+            for edge in range(12):
+                if component_of[c, edge] >= 0:
+                    axis, di, dj, dk = _edge_start(edge)
+                    marked[((axis * size + li + di) * size + lj + dj) * size + lk + dk] = 1
+    slots = np.flatnonzero(marked)
+    where = np.empty(3 * size * size * size, dtype=np.int32)  # an edge's row in `crossings`
+    crossings = np.empty((slots.size, 6))
+    for e in range(slots.size):
+        slot = slots[e]
+        where[slot] = e
+        axis, rest = slot // (size * size * size), slot % (size * size * size)
+        li, lj, lk = rest // (size * size), (rest // size) % size, rest % size
+        crossings[e] = _crossing(
+            surface, params, grid, n, values, base, base[0] + li, base[1] + lj, base[2] + lk, axis, tol
+        )
+    offsets = np.cumsum(counts)
+    total = offsets[-1]
+    keys = np.empty(total, dtype=np.int64)
+    positions = np.empty((total, 3))
+    normals = np.empty((total, 3))
+    projected = np.empty(total, dtype=np.uint8)
+    points, edge_normals = np.empty((12, 3)), np.empty((12, 3))
+    lo, hi, inner_lo, inner_hi = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    scratch, vectors, values3, x = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+    for q in range(cells.shape[0]):
+        if counts[q + 1] == 0:
+            continue
+        i, j, k = cells[q, 0], cells[q, 1], cells[q, 2]
+        li, lj, lk = i - base[0], j - base[1], k - base[2]
+        c = _config(values, li, lj, lk)
+        index = (i, j, k)
+        for a in range(3):
+            lo[a], hi[a] = _coord(grid, n, a, index[a]), _coord(grid, n, a, index[a] + 1)
+            inset = MARGIN * (hi[a] - lo[a])
+            # the QEF point keeps off faces shared with another cell (the box's own faces are no one else's)
+            inner_lo[a] = lo[a] + (inset if index[a] > 0 else 0.0)
+            inner_hi[a] = hi[a] - (inset if index[a] + 1 < n[a] else 0.0)
+        for piece in range(components[c]):
+            m = 0
+            for edge in range(12):
+                if component_of[c, edge] == piece:
+                    axis, di, dj, dk = _edge_start(edge)
+                    row = where[((axis * size + li + di) * size + lj + dj) * size + lk + dk]
+                    points[m] = crossings[row, :3]
+                    edge_normals[m] = crossings[row, 3:]
+                    m += 1
+            _qef(points, edge_normals, m, inner_lo, inner_hi, scratch, vectors, values3, x)
+            px, py, pz, g, gx, gy, gz, moved = _project(surface, params, grid, x, lo, hi, -1, tol)
+            if not moved:
+                # the line from the QEF point leaves the cell first (a part about a cell thin):
+                # from the crossings' mass point instead, else the crossing nearest the QEF point
+                for a in range(3):
+                    x[a] = 0.0
+                    for e in range(m):
+                        x[a] += points[e, a] / m
+                    x[a] = min(max(x[a], inner_lo[a]), inner_hi[a])
+                px, py, pz, g, gx, gy, gz, moved = _project(surface, params, grid, x, lo, hi, -1, tol)
+            if not moved:
+                near, best = 0, math.inf
+                for e in range(m):
+                    d2 = (points[e, 0] - px) ** 2 + (points[e, 1] - py) ** 2 + (points[e, 2] - pz) ** 2
+                    if d2 < best:
+                        near, best = e, d2
+                # the crossing lies on the cell's boundary, shared with its neighbours: nudged into
+                # this cell, so no two cells' vertices coincide (and off F = 0 by NUDGE of a cell at most)
+                for a in range(3):
+                    centre = 0.5 * (lo[a] + hi[a])
+                    x[a] = points[near, a] + NUDGE * (centre - points[near, a])
+                px, py, pz = x[0], x[1], x[2]
+                g, gx, gy, gz = _value(surface, params, grid, px, py, pz)
+            out = offsets[q] + piece
+            keys[out] = _lin(n, i, j, k) * 4 + piece
+            positions[out, 0], positions[out, 1], positions[out, 2] = px, py, pz
+            norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+            normals[out, 0], normals[out, 1], normals[out, 2] = gx / norm, gy / norm, gz / norm
+            projected[out] = moved
+    return keys, positions, normals, projected
+
+
+# --- 4. faces --------------------------------------------------------------------------
+
+
+@_jit(inline="always")
+def _others(axis):
+    if axis == 0:
+        return 1, 2
+    if axis == 1:
+        return 0, 2
+    return 0, 1
+
+
+def _faces(values, base, n, cells, owned, mask, component_of, arcs):
+    """The quads of the sign-changing edges the block owns: (quads (Q, 4) keys, tube (Q,) 0/1, edges (Q, 4)
+    its lower corner and axis, dropped) — tube marks quads that need the fan (see the module docstring)."""
+    counts = np.zeros(cells.shape[0] * 3, dtype=np.uint8)
+    for q in range(cells.shape[0]):
+        if not owned[q]:
+            continue
+        idx = (cells[q, 0], cells[q, 1], cells[q, 2])
+        for axis in range(3):
+            a1, a2 = _others(axis)
+            if idx[a1] < 1 or idx[a2] < 1:
+                continue  # the edge lies on the box: no cells on its other side
+            li, lj, lk = idx[0] - base[0], idx[1] - base[1], idx[2] - base[2]
+            fa = values[li, lj, lk]
+            fb = values[li + (axis == 0), lj + (axis == 1), lk + (axis == 2)]
+            if _negative(fa) != _negative(fb):
+                counts[q * 3 + axis] = 1
+    slots = np.flatnonzero(counts)
+    quads = np.empty((slots.size, 4), dtype=np.int64)
+    tube = np.zeros(slots.size, dtype=np.uint8)
+    edges = np.empty((slots.size, 4), dtype=np.int64)
+    dropped = np.zeros(slots.size, dtype=np.uint8)
+    corner, cell, lcell = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
+    configs, pieces = np.empty(4, dtype=np.int64), np.empty(4, dtype=np.int64)
+    for s in range(slots.size):
+        q, axis = slots[s] // 3, slots[s] % 3
+        a1, a2 = _others(axis)
+        for a in range(3):
+            corner[a] = cells[q, a]
+        edges[s, 0], edges[s, 1], edges[s, 2], edges[s, 3] = corner[0], corner[1], corner[2], axis
+        low_negative = _negative(values[corner[0] - base[0], corner[1] - base[1], corner[2] - base[2]])
+        for v in range(4):
+            du = -1 if v == 0 or v == 3 else 0
+            dv = -1 if v == 0 or v == 1 else 0
+            cell[:] = corner
+            cell[a1] += du
+            cell[a2] += dv
+            for a in range(3):
+                lcell[a] = cell[a] - base[a]
+            if not mask[lcell[0], lcell[1], lcell[2]]:
+                dropped[s] = 1
+                break
+            c = _config(values, lcell[0], lcell[1], lcell[2])
+            local = 4 * axis + (-du) + 2 * (-dv)
+            configs[v], pieces[v] = c, component_of[c, local]
+            quads[s, v] = _lin(n, cell[0], cell[1], cell[2]) * 4 + pieces[v]
+        if dropped[s]:
+            continue
+        # sides: (q0, q1) and (q3, q2) differ along a1, (q1, q2) and (q0, q3) along a2; face index 2 axis + side
+        for lower, upper, b in ((0, 1, a1), (3, 2, a1), (1, 2, a2), (0, 3, a2)):
+            if arcs[configs[lower], pieces[lower], 2 * b + 1] == 2 and arcs[configs[upper], pieces[upper], 2 * b] == 2:
+                tube[s] = 1
+        right_handed = axis != 1  # (a1, a2, axis) is a right-handed frame for x and z edges
+        if low_negative != right_handed:
+            quads[s, 1], quads[s, 3] = quads[s, 3], quads[s, 1]
+    return quads, tube, edges, dropped
+
+
+@_jit(inline="always")
+def _lin(n, i, j, k):
+    """A cell's (or corner's) number, block by block (n[3] cells a block side): a block's cells are
+    numbered together, so its vertices are neighbours in the sorted keys that fsurf.mesh.join looks up."""
+    b = n[3]
+    nb1, nb2 = n[1] // b + 1, n[2] // b + 1  # blocks an axis, corners included
+    return (((i // b) * nb1 + j // b) * nb2 + k // b) * b * b * b + ((i % b) * b + j % b) * b + k % b
+
+
+@_jit(inline="always")
+def _lin_total(n):
+    b = n[3]
+    return (n[0] // b + 1) * (n[1] // b + 1) * (n[2] // b + 1) * b * b * b
+
+
+def _fans(surface, params, grid, n, base, values, quads, tube, edges, arcs, face_partner, face_arc, tol):
+    """The tube quads as fans around their edge's crossing, with a vertex on each doubly joined face arc:
+    (triangles (T, 3) keys, extra vertex keys, positions, normals). Serial: tubes are rare."""
+    cells_total = _lin_total(n)
+    face_base = 4 * cells_total
+    edge_base = face_base + 6 * cells_total
+    picked = np.flatnonzero(tube)
+    triangles = np.empty((picked.size * 8, 3), dtype=np.int64)
+    keys = np.empty(picked.size * 5, dtype=np.int64)
+    positions = np.empty((picked.size * 5, 3))
+    normals = np.empty((picked.size * 5, 3))
+    t_count, v_count = 0, 0
+    for s in picked:
+        corner = edges[s, :3].copy()
+        axis = edges[s, 3]
+        a1, a2 = _others(axis)
+        lc = corner - base
+        low_negative = _negative(values[lc[0], lc[1], lc[2]])
+        swapped = low_negative != (axis != 1)
+        ring = quads[s].copy()
+        if swapped:
+            ring[1], ring[3] = ring[3], ring[1]
+        # the centre: the edge's own crossing
+        x, y, z, nx, ny, nz = _crossing(
+            surface, params, grid, n, values, base, corner[0], corner[1], corner[2], axis, tol
+        )
+        centre = edge_base + _lin(n, corner[0], corner[1], corner[2]) * 3 + axis
+        keys[v_count] = centre
+        positions[v_count, 0], positions[v_count, 1], positions[v_count, 2] = x, y, z
+        normals[v_count, 0], normals[v_count, 1], normals[v_count, 2] = nx, ny, nz
+        v_count += 1
+        polygon = np.empty(8, dtype=np.int64)
+        m = 0
+        for v in range(4):
+            polygon[m] = ring[v]
+            m += 1
+            # the side from ring[v] to ring[v + 1]: (lower cell offset, face axis)
+            if v == 0:
+                lower, b = (-1, -1), a1
+            elif v == 1:
+                lower, b = (0, -1), a2
+            elif v == 2:
+                lower, b = (-1, 0), a1
+            else:
+                lower, b = (-1, -1), a2
+            cell = corner.copy()
+            cell[a1] += lower[0]
+            cell[a2] += lower[1]
+            upper = cell.copy()
+            upper[b] += 1
+            # is this side doubly joined? read both pieces' arc counts again from the quad's own keys
+            lo_key = ring[v] if (v == 0 or v == 1) else ring[(v + 1) % 4]
+            hi_key = ring[(v + 1) % 4] if (v == 0 or v == 1) else ring[v]
+            lcell, ucell = cell - base, upper - base
+            c_lo = _config(values, lcell[0], lcell[1], lcell[2])
+            c_hi = _config(values, ucell[0], ucell[1], ucell[2])
+            if not (arcs[c_lo, lo_key % 4, 2 * b + 1] == 2 and arcs[c_hi, hi_key % 4, 2 * b] == 2):
+                continue
+            t1, t2 = _others(b)
+            pattern = 0
+            for c in range(4):
+                q = lcell.copy()
+                q[b] += 1
+                q[t1] += c & 1
+                q[t2] += c >> 1
+                if _negative(values[q[0], q[1], q[2]]):
+                    pattern |= 1 << c
+            mine = (corner[t2] - cell[t2]) if axis == t1 else 2 + (corner[t1] - cell[t1])
+            arc = face_arc[pattern, mine]
+            ends = np.empty((2, 6))
+            for which in range(2):
+                fe = mine if which == 0 else face_partner[pattern, mine]
+                start = cell.copy()
+                start[b] += 1
+                if fe < 2:
+                    start[t2] += fe
+                    along = t1
+                else:
+                    start[t1] += fe - 2
+                    along = t2
+                ends[which] = _crossing(
+                    surface, params, grid, n, values, base, start[0], start[1], start[2], along, tol
+                )
+            mid = np.empty(3)
+            box_lo, box_hi = np.empty(3), np.empty(3)
+            for a in range(3):
+                mid[a] = 0.5 * (ends[0, a] + ends[1, a])
+                box_lo[a] = _coord(grid, n, a, cell[a])
+                box_hi[a] = _coord(grid, n, a, cell[a] + 1)
+            box_lo[b] = box_hi[b] = _coord(grid, n, b, cell[b] + 1)
+            px, py, pz, g, gx, gy, gz, moved = _project(surface, params, grid, mid, box_lo, box_hi, b, tol)
+            if not moved:
+                # the arc bulges past the face's edges: from the first crossing, nudged into the face
+                for a in range(3):
+                    inward = 0.5 * (box_lo[a] + box_hi[a]) - ends[0, a]
+                    mid[a] = ends[0, a] + NUDGE * inward
+                px, py, pz, g, gx, gy, gz, _ = _project(surface, params, grid, mid, box_lo, box_hi, b, tol)
+            norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+            keys[v_count] = face_base + (_lin(n, cell[0], cell[1], cell[2]) * 3 + b) * 2 + arc
+            positions[v_count, 0], positions[v_count, 1], positions[v_count, 2] = px, py, pz
+            normals[v_count, 0], normals[v_count, 1], normals[v_count, 2] = gx / norm, gy / norm, gz / norm
+            polygon[m] = keys[v_count]
+            v_count += 1
+            m += 1
+        for v in range(m):
+            a, b2 = polygon[v], polygon[(v + 1) % m]
+            if swapped:
+                a, b2 = b2, a
+            triangles[t_count, 0], triangles[t_count, 1], triangles[t_count, 2] = centre, a, b2
+            t_count += 1
+    return triangles[:t_count], keys[:v_count], positions[:v_count], normals[:v_count]
+
+
+def _compile_serial(signature, function):
+    """`function` compiled for `signature` and cached like jitcache.compile_parallel's, but serial: blocks
+    run in parallel on threads instead (the stages release the GIL). A parallel region per stage and
+    block cost 10-20 ms of thread wake-ups on a busy machine, more than most blocks' work."""
+    with compiled_modules():
+        return njit(signature, cache=True, nogil=True, error_model="numpy")(function)
+
+
+@functools.cache
+def load():
+    """The compiled stages (numba's cache keeps them per machine): (level, sample, vertices, faces, fans)."""
+    f8, i8, u8, i1 = types.float64, types.int64, types.uint8, types.int8
+    f8_1d, i8_1d = f8[::1], i8[::1]
+    cells_t = i8[:, ::1]
+    values_t = f8[:, :, ::1]
+    level = _compile_serial(u8[::1](interval_type, f8_1d, f8_1d, i8_1d, i8_1d, i8_1d, cells_t, i8), _level)
+    sample = _compile_serial(
+        types.Tuple((values_t, u8[:, :, ::1]))(surface_type, f8_1d, f8_1d, i8_1d, i8_1d, cells_t, i8), _sample
+    )
+    vertices = _compile_serial(
+        types.Tuple((i8_1d, f8[:, ::1], f8[:, ::1], u8[::1]))(
+            surface_type, f8_1d, f8_1d, i8_1d, i8_1d, values_t, cells_t, u8[::1], i1[::1], i1[:, ::1], f8
+        ),
+        _vertices,
+    )
+    faces = _compile_serial(
+        types.Tuple((cells_t, u8[::1], cells_t, u8[::1]))(
+            values_t, i8_1d, i8_1d, cells_t, u8[::1], u8[:, :, ::1], i1[:, ::1], i1[:, :, ::1]
+        ),
+        _faces,
+    )
+    fans = _compile_serial(
+        types.Tuple((cells_t, i8_1d, f8[:, ::1], f8[:, ::1]))(
+            surface_type,
+            f8_1d,
+            f8_1d,
+            i8_1d,
+            i8_1d,
+            values_t,
+            cells_t,
+            u8[::1],
+            cells_t,
+            i1[:, :, ::1],
+            i1[:, ::1],
+            i1[:, ::1],
+            f8,
+        ),
+        _fans,
+    )
+    return level, sample, vertices, faces, fans
