@@ -1,4 +1,4 @@
-"""Text → statements: equations as sympy expressions, definitions, settings, saves.
+"""Text → statements: equations as sympy expressions, definitions, settings, saves, meshes.
 
 The syntax lives in one place, `grammar/fsurf.lark`; this module walks lark's
 tree and builds sympy objects directly, so user text never reaches Python's or
@@ -26,7 +26,7 @@ from lark.visitors import Interpreter
 
 from fsurf.camera import fov_problem
 from fsurf.errors import FsurfError
-from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting, Sweep
+from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting, Sweep
 from fsurf.lang.words import (
     CAMERA_SWEEPS,
     COLOURS,
@@ -94,6 +94,7 @@ _USAGE = {
     "aa": "aa 2",
     "set": "set max_steps=500, tol=1e-9",
     "save": 'save "out.png"',
+    "mesh": 'mesh "out.stl"  or  mesh "out.ply" resolution 256',
     "animate": "animate a from 0 to 1, theta from 0 to 360 ease, frames 120",
 }
 _KEYWORD_TYPES = {k.upper() for k in _USAGE} - {"LOOKAT"}  # the grammar's terminal names
@@ -503,6 +504,19 @@ class _Builder(Interpreter):
         if not text.strip():
             raise self.fail("save needs a file name", path)
         return Save(text, *_position(tree))
+
+    def mesh(self, tree):
+        path = tree.children[1]
+        text = str(path)[1:-1] if path.type == "STRING" else str(path)
+        if not text.strip():
+            raise self.fail("mesh needs a file name", path)
+        resolution = None
+        if len(tree.children) > 2:
+            value = self._constant(tree.children[3])
+            if not (value.is_integer() and value >= 1):
+                raise self.fail(f"the resolution is a whole number of cells, got {value:g}", tree.children[3])
+            resolution = int(value)
+        return Mesh(text, resolution, *_position(tree))
 
     def animate(self, tree):
         sweeps: dict[str, Sweep] = {}

@@ -98,6 +98,16 @@ class Save:
 
 
 @dataclass(frozen=True)
+class Mesh:
+    """`mesh PATH [resolution N]`: write the surface's triangles here (fsurf.app.mesh); resolution None: the default."""
+
+    path: str
+    resolution: int | None
+    line: int
+    column: int
+
+
+@dataclass(frozen=True)
 class Sweep:
     """One `NAME from START to END [ease ...]` of an animate statement; ease is 'linear', 'in', 'out' or 'in-out'."""
 

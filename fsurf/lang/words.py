@@ -36,10 +36,11 @@ COORDINATES = ("x", "y", "z")
 CONSTANTS = ("pi", "e", "tau")
 KEYWORDS = (
     "size", "bounds", "eye", "look_at", "lookat", "up", "fov", "orbit",
-    "method", "front", "back", "background", "aa", "set", "save", "none", "animate",
+    "method", "front", "back", "background", "aa", "set", "save", "none", "animate", "mesh",
 )  # fmt: skip
 # animate: the words it takes (keywords only inside it), what it sweeps besides parameters, its eases
 ANIMATE_WORDS = ("from", "to", "ease", "frames", "fps")
+MESH_WORDS = ("resolution",)  # a keyword only inside mesh
 CAMERA_SWEEPS = ("theta", "phi", "distance", "fov")
 EASES = ("in-out", "in", "out")
 DEFAULT_FRAMES = 60

@@ -13,8 +13,17 @@ from hypothesis import strategies as st
 
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
-from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting
-from fsurf.lang.words import ANIMATE_WORDS, BUILTIN_FUNCTIONS, CONSTANTS, KEYWORDS, MARCH_KEYS, METHODS, SETTINGS_KEYS
+from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting
+from fsurf.lang.words import (
+    ANIMATE_WORDS,
+    BUILTIN_FUNCTIONS,
+    CONSTANTS,
+    KEYWORDS,
+    MARCH_KEYS,
+    MESH_WORDS,
+    METHODS,
+    SETTINGS_KEYS,
+)
 from fsurf.symbols import Cbrt, X, Y, Z, parameter
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -516,6 +525,17 @@ def test_save():
     assert where('save "out.png') == ("unclosed string", 1, 6)
 
 
+def test_mesh():
+    assert parse('mesh "out.stl"')[0] == [Mesh("out.stl", None, 1, 1)]
+    assert parse("mesh part.ply resolution 256")[0] == [Mesh("part.ply", 256, 1, 1)]
+    assert parse("n := 32; mesh a.obj resolution 2 n")[0][1].resolution == 64
+    assert where('mesh ""') == ("mesh needs a file name", 1, 6)
+    assert where("mesh a.stl resolution 2.5")[0] == "the resolution is a whole number of cells, got 2.5"
+    assert where("mesh a.stl resolution 0")[1:] == (1, 23)
+    assert parse("resolution := 3; x = resolution")[1].parameters == {"resolution": 3.0}  # a keyword only in mesh
+    assert "'mesh' at the start of a statement begins a setting" in where("mesh := 1")[0]
+
+
 # ---- keywords and the contextual lexer -----------------------------------------
 
 
@@ -545,7 +565,8 @@ def test_keywords_match_the_grammar():
     found = set()
     for word in re.findall(r"^[A-Z_]+\.2: /([a-z_?]+)\\b/", grammar, re.M):
         found |= {word.replace("_?", "_"), word.replace("_?", "")}
-    assert found == set(KEYWORDS) | set(ANIMATE_WORDS)  # animate's words are keywords only inside it
+    # animate's and mesh's words are keywords only inside them
+    assert found == set(KEYWORDS) | set(ANIMATE_WORDS) | set(MESH_WORDS)
 
 
 def test_every_alias_has_one_method():
