@@ -20,7 +20,7 @@ from fsurf.camera import Camera, Orbit, Pinhole, fov_problem
 from fsurf.errors import FsurfError
 from fsurf.fourier.spec import Fourier
 from fsurf.lang.parse import parse
-from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting
+from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting
 from fsurf.lang.words import METHODS, ORBIT_KEYS, SWITCH_KEYS
 from fsurf.march.rays import MarchSettings
 from fsurf.shade import BACK, FRONT
@@ -63,7 +63,7 @@ class Scene:
             if statement.kind == "parameter":
                 return dataclasses.replace(self, env=self.env.with_parameter(statement.name, statement.value))
             return self
-        if isinstance(statement, (Save, Animate)):  # they render the scene; they do not change it
+        if isinstance(statement, (Save, Animate, Mesh)):  # they render (or mesh) the scene; they do not change it
             return self
         raise TypeError(f"not a statement: {statement!r}")
 

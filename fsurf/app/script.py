@@ -1,8 +1,9 @@
-"""A script's statements → renders, saves and animations, in order: what `fsurf run` and the REPL execute.
+"""A script's statements → renders, saves, meshes and animations, in order: what `fsurf run` and the REPL execute.
 
 `play` is the one statement loop: definitions and settings change the scene,
-`save` renders the scene so far and writes it, `animate` renders its frames
-of the scene so far; an error in either points at its statement.
+`save` renders the scene so far and writes it, `mesh` meshes it
+(fsurf.app.mesh), `animate` renders its frames of the scene so far; an
+error in any of them points at its statement.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Callable, Iterator
 from fsurf.app import animate
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
-from fsurf.lang.statements import Animate, Env, Save
+from fsurf.lang.statements import Animate, Env, Mesh, Save
 from fsurf.render import render_scene
 from fsurf.scene import Scene
 
@@ -37,12 +38,15 @@ def play(
     source: str,
     save: Callable[[Save, Scene], None],
     animation: Callable[[Animate, Scene], None],
+    mesh: Callable[[Mesh, Scene], object] | None = None,
 ) -> Iterator[tuple[object, Scene]]:
     """Apply `statements` to `scene` in order, yielding each statement with the scene after it.
 
-    `save(statement, scene)` and `animation(statement, scene)` run for those
-    statements with the scene as it stands there (they do not change it).
+    `save(statement, scene)`, `animation(statement, scene)` and
+    `mesh(statement, scene)` (default: `write_mesh`) run for those statements
+    with the scene as it stands there (they do not change it).
     """
+    mesh = mesh or (lambda statement, now: write_mesh(statement.path, now, statement.resolution))
     for statement in statements:
         if isinstance(statement, Save):
             with at_statement(statement, text, source):
@@ -50,6 +54,9 @@ def play(
         elif isinstance(statement, Animate):
             with at_statement(statement, text, source):
                 animation(statement, scene)
+        elif isinstance(statement, Mesh):
+            with at_statement(statement, text, source):
+                mesh(statement, scene)
         else:
             scene = scene.apply(statement)
         yield statement, scene
@@ -62,6 +69,7 @@ def run_script(
     on_render=None,
     *,
     on_animation=None,
+    on_mesh=None,
     workers: int | None = None,
     scheduler: str | None = None,
     progress=None,
@@ -72,11 +80,13 @@ def run_script(
     to `default_output` when that names numbered files (out/frame_%04d.png),
     else to SCRIPT_frames/frame_%04d.png; `on_animation(outcome)` hears of
     each, and `workers`, `scheduler` and `progress(done, total)` go to its
-    dispatch. With no `save` (and no `animate`) in the script, the final
-    scene is written to `default_output`. Returns the (path, Render) pairs written.
+    dispatch. Each `mesh` writes the scene's triangles (fsurf.app.mesh);
+    `on_mesh(path, Mesh)` hears of each. With no `save` (and no `animate` or
+    `mesh`) in the script, the final scene is written to `default_output`.
+    Returns the (path, Render) pairs written.
     """
     statements, _ = parse(text, Env(), source=source)
-    written, animated = [], []
+    written, animated, meshed = [], [], []
     frames_to = default_output if default_output and animate.FRAME_NUMBER.search(str(default_output)) else None
 
     def write(path, scene):
@@ -94,13 +104,31 @@ def run_script(
         if on_animation:
             on_animation(outcome)
 
+    def mesh(statement, scene):
+        made = write_mesh(statement.path, scene, statement.resolution)
+        meshed.append(statement.path)
+        if on_mesh:
+            on_mesh(statement.path, made)
+
     scene = Scene()
-    for _, after in play(
-        statements, scene, text=text, source=source, save=lambda s, now: write(s.path, now), animation=animation
-    ):
+    steps = play(
+        statements, scene, text=text, source=source, save=lambda s, now: write(s.path, now), animation=animation,
+        mesh=mesh,
+    )  # fmt: skip
+    for _, after in steps:
         scene = after
-    if not written and not (animated and (default_output is None or frames_to)):
+    if not written and not ((animated or meshed) and (default_output is None or frames_to)):
         if default_output is None:
             raise FsurfError(f'{source} saves nothing: add a line such as save "out.png", or pass -o FILE')
         write(default_output, scene)
     return written
+
+
+def write_mesh(path: str, scene: Scene, resolution: int | None = None):
+    """What a `mesh` statement does: mesh the scene as it stands (fsurf.app.mesh) and write the file; the Mesh."""
+    from fsurf.app import mesh
+
+    mesh.check_format(path)  # before any work
+    made = mesh.mesh(scene, resolution=resolution or mesh.DEFAULT_RESOLUTION)
+    made.save(path)
+    return made
