@@ -50,6 +50,9 @@ class Command:
 COMMANDS = (
     Command("help", "", "this list", "_help"),
     Command("save", "FILE", "write the current image (.png, .exr with depth and normals, .tif, .jpg)", "_save"),
+    Command(
+        "mesh", "FILE [N]", "write the surface's triangles (.stl .ply .obj .glb .off; N cells a side)", "_mesh_command"
+    ),
     Command("output", "FILE|off", "also write every render to FILE; {n} in the name numbers them", "_output"),
     Command("load", "FILE", "run the statements of a .fsurf script here", "_load"),
     Command("show", "", "the session as statements: definitions, equation, scene", "_show"),
@@ -138,7 +141,10 @@ class Session:
         def animation(statement, scene):
             self._animate(text, statement, source)
 
-        steps = play(statements, scene, text=text, source=source, save=save, animation=animation)
+        def mesh(statement, scene):
+            self._mesh(scene, statement.path, statement.resolution)
+
+        steps = play(statements, scene, text=text, source=source, save=save, animation=animation, mesh=mesh)
         try:
             for (statement, after), typed in zip(steps, _statement_texts(text, statements), strict=True):
                 scene = after
@@ -301,6 +307,23 @@ class Session:
             raise FsurfError("there is nothing to save yet: type an equation first")
         self.last = self._current(self.scene, self.last)
         self._write(self.last, path)
+
+    def _mesh_command(self, args: str):
+        parts = args.split()
+        resolution = None
+        if len(parts) == 2 and parts[1].isdigit():
+            args, resolution = parts[0], int(parts[1])
+        path = _one_path(args, "a file name, e.g. :mesh out.stl or :mesh out.ply 256")
+        self._mesh(self.scene, path, resolution)
+
+    def _mesh(self, scene: Scene, path: str, resolution: int | None) -> None:
+        """Mesh `scene` (fsurf.app.mesh) and write it to `path`, saying what was written."""
+        from fsurf.app.script import write_mesh
+
+        if scene.equation is None:
+            raise FsurfError("there is nothing to mesh yet: type an equation first")
+        made = write_mesh(path, scene, resolution)
+        self.screen.line(f"wrote {path}: {made.stats['triangles']:,} triangles in {made.stats['total_s']:.2f} s", "ok")
 
     def _output(self, args: str):
         if args.lower() in ("off", "none"):
