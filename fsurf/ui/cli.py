@@ -7,7 +7,10 @@
     fsurf run scene.fsurf [-o out.png] [--stats] [--workers N] [--scheduler ADDR]
     fsurf animate scene.fsurf -o out/frame_%04d.png [--frames N] [--workers N] [--scheduler ADDR]
                   [--preview out.gif|out.mp4|none] [--sheet sheet.png|none] [--force] [--stats]
+    fsurf mesh "EQUATION" -o out.stl|.ply|.obj|.glb|.off [--bounds -1:1] [--resolution 128] [--cap]
+               [--set tol=1e-9] [--stats] [--workers N] [--scheduler tcp://HOST:PORT]
     fsurf sample "EXPRESSION" --grid 32 [--bounds -1:1] [--periodic] -o data.npz
+    fsurf sample model.stl --grid 64 [--bounds -1:1] [--unsigned] -o field.npz
     fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
     fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip] [--csv FILE] [--plot FILE.png]
 
@@ -97,12 +100,27 @@ def _parser() -> argparse.ArgumentParser:
     animate.add_argument("--force", action="store_true", help="render every frame, even those up to date")
     animate.add_argument("--stats", action="store_true", help="print evaluations per ray and timings per frame")
 
-    sample = sub.add_parser("sample", help="sample an expression on a grid: a data file for fourier(...)")
-    sample.add_argument("expression", help='e.g. "abs(x) + abs(y) + abs(z) - 1" (definitions may precede it, with ;)')
+    mesh = sub.add_parser("mesh", help="mesh one equation's surface: triangles for 3D printing, CAD, renderers")
+    mesh.add_argument("equation", help='e.g. "x^2 + y^2 + z^2 = 1" (definitions may precede it, with ;)')
+    mesh.add_argument("-o", "--output", required=True, help="mesh file: .stl, .ply, .obj, .glb or .off")
+    mesh.add_argument("--bounds", metavar="LO:HI", help="the box to mesh in: -1:1 or -1:1,-1:1,0:2 (default -5:5)")
+    mesh.add_argument("--resolution", metavar="N", help="cells on the box's longest side (default 128)")
+    mesh.add_argument("--cap", action="store_true", help="close the surface on the box's faces: a printable solid")
+    mesh.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="tol=... (world units)")
+    mesh.add_argument("--stats", action="store_true", help="print counts and timings")
+    add_dispatch_arguments(mesh)  # where the blocks run (default: this process, one thread per core)
+
+    sample = sub.add_parser(
+        "sample", help="sample an expression (or a closed mesh's distance) on a grid: data for fourier(...)"
+    )
+    sample.add_argument(
+        "expression", help='e.g. "abs(x) + abs(y) + abs(z) - 1" (definitions may precede it, with ;), or a mesh file'
+    )
     sample.add_argument("--grid", required=True, metavar="N", help="samples per axis: 32, or 32x32x16")
     sample.add_argument("--bounds", metavar="LO:HI", help="the box the samples span: -1:1 or -1:1,-1:1,0:2")
     sample.add_argument("--periodic", action="store_true", help="N samples per period (the far face left out)")
     sample.add_argument("-o", "--output", required=True, help=".npz (data, box, periodic) or .npy (the array only)")
+    sample.add_argument("--unsigned", action="store_true", help="a mesh file's unsigned distance (for open meshes)")
 
     repl = sub.add_parser("repl", help="the interactive shell (also: fsurf with no arguments on a terminal)")
     repl.add_argument("script", nargs="?", help="a .fsurf script to run first")
@@ -209,16 +227,65 @@ def _render_tiled(args) -> int:
     return 0
 
 
+def _mesh(args) -> int:
+    from fsurf.app.mesh import DEFAULT_RESOLUTION, check_format, mesh
+    from fsurf.lang.parse import parse
+    from fsurf.scene import scene_from_text
+
+    check_format(args.output)  # before any work
+    resolution = DEFAULT_RESOLUTION
+    if args.resolution is not None:
+        if not args.resolution.strip().isdigit():
+            raise FsurfError(f"--resolution takes a whole number of cells, got '{args.resolution}'")
+        resolution = int(args.resolution)
+    lines = [args.equation]
+    for option, statement in (
+        ("--bounds", args.bounds and f"bounds {args.bounds}"),
+        ("--set", args.set and "set " + ", ".join(args.set)),
+    ):
+        if statement:
+            parse(statement, scene_from_text(args.equation).env, source=option)  # its errors name the option
+            lines.append(statement)
+    dispatch = dict(workers=args.workers or 1, scheduler=args.scheduler, progress=ProgressBar("blocks"))
+    made = mesh("\n".join(lines), resolution=resolution, cap=args.cap, **dispatch)
+    made.save(args.output)
+    s = made.stats
+    print(f"wrote {args.output}: {s['triangles']:,} triangles, {len(made.vertices):,} vertices")
+    if args.stats:
+        print(
+            f"cells {'x'.join(map(str, s['cells']))} ({s['cell_size']:.3g} each), blocks {s['blocks']}, "
+            f"cells sampled {s['cells_tested']:,}, vertices not moved onto the surface {s['unprojected']:,}, "
+            f"tube fans {s['tube_fans']:,}, faces lost {s['faces_lost'] + s['quads_dropped']:,}\n"
+            f"time: compile {s['compile_s']:.3f} s, blocks {s['blocks_s']:.3f} s, assemble {s['assemble_s']:.3f} s, "
+            f"total {s['total_s']:.3f} s"
+        )
+    return 0
+
+
 def _sample(args) -> int:
     import re
 
-    from fsurf.app.sampling import sample_to_file
+    from fsurf.app.sampling import is_mesh_file, mesh_distance_to_file, sample_to_file
     from fsurf.lang.parse import parse
-    from fsurf.scene import scene_from_text
+    from fsurf.scene import Scene, scene_from_text
 
     parts = re.split(r"\s*[x,]\s*", args.grid.strip())
     if len(parts) not in (1, 3) or not all(p.isdigit() for p in parts):
         raise FsurfError(f"--grid takes N or NxNxN (whole numbers), got '{args.grid}'")
+    if is_mesh_file(args.expression):  # a mesh's signed distance (fsurf.app.sampling)
+        if args.periodic:
+            raise FsurfError("a mesh's distance is not periodic: leave out --periodic")
+        bounds = None
+        if args.bounds is not None:
+            (statement,) = parse(f"bounds {args.bounds}", source="--bounds")[0]
+            bounds = Scene().apply(statement).bounds
+        grid = [int(p) for p in parts]
+        data = mesh_distance_to_file(args.expression, grid, args.output, bounds=bounds, unsigned=args.unsigned)
+        kind = "unsigned" if args.unsigned else "signed"
+        print(f"wrote {args.output}: {' x '.join(map(str, data.shape))} samples of {args.expression}'s {kind} distance")
+        return 0
+    if args.unsigned:
+        raise FsurfError("--unsigned is for mesh files (model.stl); an expression is sampled as it is")
     scene = scene_from_text(args.expression)
     if args.bounds is not None:
         (statement,) = parse(f"bounds {args.bounds}", scene.env, source="--bounds")[0]
@@ -240,6 +307,7 @@ def _run(args) -> int:
         raise FsurfError(f"cannot read '{path}': {err.strerror}") from None
     dispatch = dict(workers=args.workers, scheduler=args.scheduler, progress=ProgressBar("frames"))
     report = dict(on_animation=lambda outcome: print(outcome.summary()))
+    report["on_mesh"] = lambda out, made: print(f"wrote {out}: {made.stats['triangles']:,} triangles")
     for out, result in run_script(text, source=str(path), default_output=args.output, **dispatch, **report):
         print(f"wrote {out}")
         if args.stats:
@@ -297,6 +365,8 @@ def main(argv: list[str] | None = None) -> int:
             return _animate(args)
         if args.command == "sample":
             return _sample(args)
+        if args.command == "mesh":
+            return _mesh(args)
         if args.command == "bench":
             from bench.runner import from_args
 
