@@ -1,0 +1,114 @@
+"""What a block's compiled work makes (fsurf.mesh.cells, driven by fsurf.app.mesh): closed, oriented meshes on
+the surface, sharp where F is, manifold where the surface is thinner than a cell, finite at singular points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fsurf.app.mesh import mesh
+
+trimesh = pytest.importorskip("trimesh")
+
+SPHERE = "x^2 + y^2 + z^2 = 1"
+TORUS = "(x^2 + y^2 + z^2 + 1 - 0.09)^2 = 4(x^2 + y^2)"
+CUBE = "max(abs(x), max(abs(y), abs(z))) = 1"
+CLOSED = {"sphere": (SPHERE, (-1.5, 1.5)), "torus": (TORUS, (-1.5, 1.5)), "cube": (CUBE, (-1.3, 1.3))}
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return mesh(SPHERE, bounds=(-1.5, 1.5), resolution=24)
+
+
+@pytest.mark.parametrize("name", sorted(CLOSED))
+def test_closed_surfaces_are_watertight_and_face_outwards(name):
+    text, bounds = CLOSED[name]
+    m = mesh(text, bounds=bounds, resolution=20)
+    tm = trimesh.Trimesh(m.vertices, m.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent
+    assert tm.volume > 0  # counter-clockwise seen from F > 0: normals point out
+    area = np.linalg.norm(np.cross(*(tm.triangles[:, 1:] - tm.triangles[:, :1]).transpose(1, 0, 2)), axis=1)
+    assert area.min() > 0 and np.isfinite(m.vertices).all()
+    # the vertex normals are the surface's, pointing the same way as the faces
+    face_normals = tm.face_normals
+    agree = np.einsum("ij,ij->i", m.normals[m.faces[:, 0]], face_normals)
+    assert np.median(agree) > 0.9
+
+
+def test_vertices_lie_on_the_surface(sphere):
+    r = np.linalg.norm(sphere.vertices, axis=1)
+    assert np.abs(r - 1).max() < 1e-12
+    assert sphere.stats["unprojected"] == 0
+    np.testing.assert_allclose(sphere.normals, sphere.vertices / r[:, None], atol=1e-9)
+
+
+def test_torus_vertices_on_the_surface():
+    m = mesh(TORUS, bounds=(-1.5, 1.5), resolution=32)
+    x, y, z = m.vertices.T
+    rho = np.sqrt(x**2 + y**2)
+    assert np.abs(np.hypot(rho - 1, z) - 0.3).max() < 1e-9
+
+
+def test_cube_edges_and_corners_stay_sharp():
+    resolution, half = 20, 1.3
+    m = mesh(CUBE, bounds=(-half, half), resolution=resolution)
+    cell = 2 * half / resolution
+    # points spread over every triangle: their distance to the exact cube
+    rng = np.random.default_rng(1)
+    w = rng.dirichlet((1, 1, 1), size=(len(m.faces), 8))
+    points = np.einsum("fsk,fkd->fsd", w, m.vertices[m.faces]).reshape(-1, 3)
+    distance = np.abs(np.abs(points).max(axis=1) - 1)  # |F| is the distance for this F outside, a lower bound inside
+    assert distance.max() <= cell / 20
+    # the 8 corners are vertices
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    nearest = np.linalg.norm(m.vertices[None] - corners[:, None], axis=2).min(axis=1)
+    assert nearest.max() < 1e-9
+
+
+def test_thin_tube_stays_manifold():
+    # a tube thinner than a cell along a face diagonal: pieces meet along two arcs of one face
+    text = "(x - y)^2/2 + (z - 0.05)^2 = 0.02^2"
+    m = mesh(text, bounds=((-1, 1), (-1, 1), (-0.45, 0.55)), resolution=10)
+    tm = trimesh.Trimesh(m.vertices, m.faces, process=False)
+    edges = np.sort(tm.edges, axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert (counts <= 2).all()  # no edge in more than two triangles, where the tube is clipped too
+
+
+def test_cap_closes_a_clipped_surface():
+    text = "sin(x) sin(y) sin(z) = -0.1"
+    open_mesh = mesh(text, bounds=(-5, 5), resolution=16)
+    assert not trimesh.Trimesh(open_mesh.vertices, open_mesh.faces, process=False).is_watertight
+    capped = mesh(text, bounds=(-5, 5), resolution=16, cap=True)
+    tm = trimesh.Trimesh(capped.vertices, capped.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
+    assert np.all(np.abs(capped.vertices) <= 5 + 1e-12)
+
+
+def test_no_nan_at_singular_points():
+    cone = mesh("x^2 + y^2 = z^2", bounds=(-1, 1), resolution=16)  # the apex is a lattice corner: F = ∇F = 0
+    assert np.isfinite(cone.vertices).all() and np.isfinite(cone.normals).all()
+    root = mesh("sqrt(1 - x^2 - y^2) - 0.5 - z", bounds=(-1.2, 1.2), resolution=16)  # undefined outside r = 1
+    assert np.isfinite(root.vertices).all() and np.isfinite(root.normals).all() and len(root.faces) > 0
+
+
+def test_blocks_stitch_exactly():
+    one = mesh(TORUS, bounds=(-1.5, 1.5), resolution=30, block=64)
+    many = mesh(TORUS, bounds=(-1.5, 1.5), resolution=30, block=4)
+    assert many.stats["blocks"] > 20 and one.stats["blocks"] == 1
+    assert len(one.faces) == len(many.faces)
+    tm = trimesh.Trimesh(many.vertices, many.faces, process=False)
+    assert tm.is_watertight
+    np.testing.assert_array_equal(np.sort(one.vertices, axis=0), np.sort(many.vertices, axis=0))
+
+
+def test_a_shell_thinner_than_a_cell_stays_closed_where_it_is_seen():
+    # |r² - 1| = 0.01 at 32 cells: the corners see pieces of the shell only; those pieces must be closed,
+    # with tube fans and fallback vertices (regression: a fan's centre key was once overwritten)
+    m = mesh("abs(x^2 + y^2 + z^2 - 1) = 0.01", bounds=(-1.5, 1.5), resolution=32)
+    assert m.stats["tube_fans"] > 0 and m.stats["faces_lost"] == 0
+    tm = trimesh.Trimesh(m.vertices, m.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent
+    r = np.linalg.norm(m.vertices, axis=1)
+    assert np.abs(r**2 - 1).max() < 0.01 + 1e-9  # every vertex on (or between) the shell's two spheres
