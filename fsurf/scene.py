@@ -24,7 +24,7 @@ from fsurf.camera import Camera, Orbit, Pinhole, follow_box, fov_problem, orbit_
 from fsurf.errors import FsurfError
 from fsurf.fourier.spec import Fourier
 from fsurf.lang.parse import parse
-from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting
+from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting
 from fsurf.lang.words import METHODS, ORBIT_KEYS, SWITCH_KEYS
 from fsurf.march.rays import MarchSettings
 from fsurf.shade import BACK, FRONT
@@ -76,7 +76,7 @@ class Scene:
                 env = self.env.with_parameter(statement.name, statement.value, statement.range)
                 return dataclasses.replace(self, env=env)
             return self
-        if isinstance(statement, (Save, Animate)):  # they render the scene; they do not change it
+        if isinstance(statement, (Save, Animate, Mesh)):  # they render (or mesh) the scene; they do not change it
             return self
         raise TypeError(f"not a statement: {statement!r}")
 

@@ -7,7 +7,10 @@
     fsurf run scene.fsurf [-o out.png] [--stats] [--workers N] [--scheduler ADDR]
     fsurf animate scene.fsurf -o out/frame_%04d.png [--frames N] [--workers N] [--scheduler ADDR]
                   [--preview out.gif|out.mp4|none] [--sheet sheet.png|none] [--force] [--stats]
+    fsurf mesh "EQUATION" -o out.stl|.ply|.obj|.glb|.off [--bounds -1:1] [--resolution 128] [--cap]
+               [--set tol=1e-9] [--stats] [--workers N] [--scheduler tcp://HOST:PORT]
     fsurf sample "EXPRESSION" --grid 32 [--bounds -1:1] [--periodic] -o data.npz
+    fsurf sample model.stl --grid 64 [--bounds -1:1] [--unsigned] -o field.npz
     fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
     fsurf view [scene.fsurf] [--port N] [--no-browser] [--data-root FOLDER] [--token T]
                [--max-pixels N] [--max-aa N] [--max-seconds S]
@@ -226,8 +229,38 @@ def _parser() -> argparse.ArgumentParser:
         "--stats", action="store_true", help=_help("print evaluations per ray and timings per frame", "off")
     )
 
-    sample = sub.add_parser("sample", help="sample an expression on a grid: a data file for fourier(...)")
-    sample.add_argument("expression", help='e.g. "abs(x) + abs(y) + abs(z) - 1" (definitions may precede it, with ;)')
+    mesh = sub.add_parser("mesh", help="mesh one equation's surface: triangles for 3D printing, CAD, renderers")
+    mesh.add_argument("equation", help='e.g. "x^2 + y^2 + z^2 = 1" (definitions may precede it, with ;)')
+    mesh.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="FILE",
+        help=_help("mesh file: .stl, .ply, .obj, .glb or .off", "required"),
+    )
+    mesh.add_argument(
+        "--bounds",
+        metavar="lo:hi|x0:x1,y0:y1,z0:z1",
+        help=_help("the box to mesh in", "the equation's own bounds statement, else -5:5"),
+    )
+    mesh.add_argument("--resolution", metavar="N", help=_help("cells on the box's longest side", "128"))
+    mesh.add_argument(
+        "--cap",
+        action="store_true",
+        help=_help("close the surface on the box's faces: a printable solid", "off: open where the box cuts it"),
+    )
+    mesh.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help=_help("tol=... (world units)", "1e-9 S")
+    )
+    mesh.add_argument("--stats", action="store_true", help=_help("print counts and timings", "off"))
+    add_dispatch_arguments(mesh, "the blocks")  # where the blocks run (default: this process, one thread per core)
+
+    sample = sub.add_parser(
+        "sample", help="sample an expression (or a closed mesh's distance) on a grid: data for fourier(...)"
+    )
+    sample.add_argument(
+        "expression", help='e.g. "abs(x) + abs(y) + abs(z) - 1" (definitions may precede it, with ;), or a mesh file'
+    )
     sample.add_argument(
         "--grid", required=True, metavar="N|NxNxN", help=_help("samples per axis: 32, or 32x32x16", "required")
     )
@@ -247,6 +280,11 @@ def _parser() -> argparse.ArgumentParser:
         required=True,
         metavar="FILE",
         help=_help(".npz (data, box, periodic) or .npy (the array only)", "required"),
+    )
+    sample.add_argument(
+        "--unsigned",
+        action="store_true",
+        help=_help("a mesh file's unsigned distance (for open meshes)", "off: signed, for closed meshes"),
     )
 
     repl = sub.add_parser("repl", help="the interactive shell (also: fsurf with no arguments on a terminal)")
@@ -456,12 +494,47 @@ def _render_tiled(args) -> int:
     return 0
 
 
+def _mesh(args) -> int:
+    from fsurf.app.mesh import DEFAULT_RESOLUTION, check_format, mesh
+    from fsurf.lang.parse import parse
+    from fsurf.scene import scene_from_text
+
+    check_format(args.output)  # before any work
+    resolution = DEFAULT_RESOLUTION
+    if args.resolution is not None:
+        if not args.resolution.strip().isdigit():
+            raise FsurfError(f"--resolution takes a whole number of cells, got '{args.resolution}'")
+        resolution = int(args.resolution)
+    lines = [args.equation]
+    for option, statement in (
+        ("--bounds", args.bounds and f"bounds {args.bounds}"),
+        ("--set", args.set and "set " + ", ".join(args.set)),
+    ):
+        if statement:
+            parse(statement, scene_from_text(args.equation).env, source=option)  # its errors name the option
+            lines.append(statement)
+    dispatch = dict(workers=args.workers or 1, scheduler=args.scheduler, progress=ProgressBar("blocks"))
+    made = mesh("\n".join(lines), resolution=resolution, cap=args.cap, **dispatch)
+    made.save(args.output)
+    s = made.stats
+    print(f"wrote {args.output}: {s['triangles']:,} triangles, {len(made.vertices):,} vertices")
+    if args.stats:
+        print(
+            f"cells {'x'.join(map(str, s['cells']))} ({s['cell_size']:.3g} each), blocks {s['blocks']}, "
+            f"cells sampled {s['cells_tested']:,}, vertices not moved onto the surface {s['unprojected']:,}, "
+            f"tube fans {s['tube_fans']:,}, faces lost {s['faces_lost'] + s['quads_dropped']:,}\n"
+            f"time: compile {s['compile_s']:.3f} s, blocks {s['blocks_s']:.3f} s, assemble {s['assemble_s']:.3f} s, "
+            f"total {s['total_s']:.3f} s"
+        )
+    return 0
+
+
 def _sample(args) -> int:
-    from fsurf.app.sampling import sample_to_file
+    from fsurf.app.sampling import is_mesh_file, mesh_distance_to_file, sample_to_file
     from fsurf.fourier.files import check_output
     from fsurf.lang.parse import parse
     from fsurf.memory import free_memory, gib
-    from fsurf.scene import scene_from_text
+    from fsurf.scene import Scene, scene_from_text
 
     parts = re.split(r"\s*[x,]\s*", args.grid.strip())
     if len(parts) not in (1, 3) or not all(p.isdigit() and 2 <= int(p) <= 100_000 for p in parts):
@@ -473,6 +546,20 @@ def _sample(args) -> int:
             f"--grid {args.grid} needs about {gib(need)} of memory and {gib(free)} is free: use a smaller grid"
         )
     check_output(args.output)
+    if is_mesh_file(args.expression):  # a mesh's signed distance (fsurf.app.sampling)
+        if args.periodic:
+            raise FsurfError("a mesh's distance is not periodic: leave out --periodic")
+        bounds = None
+        if args.bounds is not None:
+            (statement,) = parse(f"bounds {args.bounds}", source="--bounds")[0]
+            bounds = Scene().apply(statement).bounds
+        grid = [int(p) for p in parts]
+        data = mesh_distance_to_file(args.expression, grid, args.output, bounds=bounds, unsigned=args.unsigned)
+        kind = "unsigned" if args.unsigned else "signed"
+        print(f"wrote {args.output}: {' x '.join(map(str, data.shape))} samples of {args.expression}'s {kind} distance")
+        return 0
+    if args.unsigned:
+        raise FsurfError("--unsigned is for mesh files (model.stl); an expression is sampled as it is")
     scene = scene_from_text(args.expression)
     if args.bounds is not None:
         (statement,) = parse(f"bounds {args.bounds}", scene.env, source="--bounds")[0]
@@ -492,6 +579,7 @@ def _run(args) -> int:
     text = read_script(path)
     dispatch = dict(workers=args.workers, scheduler=args.scheduler, progress=ProgressBar("frames"))
     report = dict(on_animation=lambda outcome: print(outcome.summary()))
+    report["on_mesh"] = lambda out, made: print(f"wrote {out}: {made.stats['triangles']:,} triangles")
     for out, result in run_script(text, source=str(path), default_output=args.output, **dispatch, **report):
         print(f"wrote {out}")
         if args.stats:
@@ -591,6 +679,8 @@ def main(argv: list[str] | None = None) -> int:
             return _sample(args)
         if args.command == "warmup":
             return _warmup(args)
+        if args.command == "mesh":
+            return _mesh(args)
         if args.command == "bench":
             from bench.runner import from_args
 

@@ -13,13 +13,14 @@ from hypothesis import strategies as st
 
 from fsurf.errors import FsurfError
 from fsurf.lang.parse import parse
-from fsurf.lang.statements import Animate, Definition, Env, Equation, Save, Setting
+from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting
 from fsurf.lang.words import (
     ANIMATE_WORDS,
     BUILTIN_FUNCTIONS,
     CONSTANTS,
     KEYWORDS,
     MARCH_KEYS,
+    MESH_WORDS,
     METHODS,
     RANGE_WORD,
     SETTINGS_KEYS,
@@ -525,6 +526,17 @@ def test_save():
     assert where('save "out.png') == ("unclosed string", 1, 6)
 
 
+def test_mesh():
+    assert parse('mesh "out.stl"')[0] == [Mesh("out.stl", None, 1, 1)]
+    assert parse("mesh part.ply resolution 256")[0] == [Mesh("part.ply", 256, 1, 1)]
+    assert parse("n := 32; mesh a.obj resolution 2 n")[0][1].resolution == 64
+    assert where('mesh ""') == ("mesh needs a file name", 1, 6)
+    assert where("mesh a.stl resolution 2.5")[0] == "the resolution is a whole number of cells, got 2.5"
+    assert where("mesh a.stl resolution 0")[1:] == (1, 23)
+    assert parse("resolution := 3; x = resolution")[1].parameters == {"resolution": 3.0}  # a keyword only in mesh
+    assert "'mesh' at the start of a statement begins a setting" in where("mesh := 1")[0]
+
+
 # ---- keywords and the contextual lexer -----------------------------------------
 
 
@@ -554,7 +566,8 @@ def test_keywords_match_the_grammar():
     found = set()
     for word in re.findall(r"^[A-Z_]+\.2: /([a-z_?]+)\\b/", grammar, re.M):
         found |= {word.replace("_?", "_"), word.replace("_?", "")}
-    assert found == set(KEYWORDS) | set(ANIMATE_WORDS) | {RANGE_WORD}  # animate's and in: keywords in one place
+    # animate's and mesh's words are keywords only inside them; in only after a definition's value
+    assert found == set(KEYWORDS) | set(ANIMATE_WORDS) | set(MESH_WORDS) | {RANGE_WORD}
 
 
 def test_every_alias_has_one_method():
