@@ -38,14 +38,20 @@ from pathlib import Path
 COMPILED_MODULES = (
     "kernels/signatures.py",
     "kernels/inclusion.py",
+    "kernels/vecmath.py",
     "fourier/evaluate.py",
     "march/rays.py",
     "march/robust.py",
     "march/skip.py",
     "march/certified.py",
     "march/roots.py",
+    "march/cells.py",
+    "mesh/cells.py",
+    "mesh/join.py",
+    "mesh/distance.py",
+    "shade.py",
     "app/sampling.py",
-)
+)  # every module with compiled code (tests/test_jitcache.py finds them): a change to any recompiles all
 
 
 def cache_dir() -> Path:

@@ -1,5 +1,8 @@
 """fsurf.jitcache: entry points tell a cold cache from a warm one, and a first compile says so once."""
 
+import ast
+from pathlib import Path
+
 import numpy as np
 from numba import prange, types
 
@@ -56,3 +59,25 @@ def test_an_entry_knows_whether_the_cache_holds_it(tmp_path, monkeypatch):
     assert again.dispatcher.stats.cache_hits and (out == 2 * x).all()
     assert 0 < again.expected_s() < 600  # this machine's own compile time, recorded for the next estimate
     assert any((tmp_path / "numba").rglob("*.nbi"))  # in fsurf's cache folder, not beside the sources
+
+
+def test_every_module_with_compiled_code_is_in_the_cache_key():
+    """A module that compiles (njit, cached_jit, an Entry) is hashed into numba's cache folder's name.
+
+    numba checks only a cached function's own file, so a change to a callee in
+    another module would otherwise load stale machine code.
+    """
+    package = Path(jitcache.__file__).parent
+    compiling = set()
+    for path in package.rglob("*.py"):
+        imported = {
+            (node.module, alias.name)
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+            if isinstance(node, ast.ImportFrom)
+            for alias in node.names
+        }
+        compilers = {("numba", "njit"), ("fsurf.jitcache", "cached_jit"), ("fsurf.jitcache", "Entry")}
+        if imported & compilers and path.name != "jitcache.py":  # it defines them, compiles nothing
+            compiling.add(path.relative_to(package).as_posix())
+    assert compiling - set(jitcache.COMPILED_MODULES) == set()
+    assert all((package / name).exists() for name in jitcache.COMPILED_MODULES)

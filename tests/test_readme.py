@@ -70,6 +70,8 @@ def small(argv: list[str]) -> list[str]:
             argv[i + 1] = "32"
         elif word == "--frames":
             argv[i + 1] = FRAMES
+        elif word == "--resolution":
+            argv[i + 1] = "16"
         elif word == "--workers":
             argv[i + 1] = "1"  # worker processes are tested in tests/app; here they would only cost start-ups
     if argv and argv[0] == "render" and "--size" not in argv and "--help" not in argv:

@@ -34,7 +34,6 @@ import dataclasses
 import email.utils
 import functools
 import hmac
-import importlib
 import json
 import logging
 import math
@@ -57,7 +56,6 @@ from fsurf.camera import Orbit, rays
 from fsurf.errors import FsurfError
 from fsurf.lang import words
 from fsurf.lang.parse import fourier_files, parse
-from fsurf.lang.statements import Definition
 from fsurf.scene import Scene
 
 HOST = "127.0.0.1"  # loopback only: the page renders whatever script it is sent
@@ -245,7 +243,7 @@ def parse_script(text: str, root: Path, allow_absolute: bool) -> Parsed:
     equation = scene.equation
     used = set(equation.parameters) if equation is not None else set()
     sliders = [
-        {"name": name, "value": value, **slider_range(name, value, statements, env), "used": name in used}
+        {"name": name, "value": value, **slider_range(value, scene.env.ranges.get(name)), "used": name in used}
         for name, value in scene.env.parameters.items()
     ]
     info = {
@@ -258,18 +256,11 @@ def parse_script(text: str, root: Path, allow_absolute: bool) -> Parsed:
     return Parsed(scene, info)
 
 
-def slider_range(name: str, value: float, statements, env) -> dict:
+def slider_range(value: float, declared: tuple[float, float] | None) -> dict:
     """A parameter's slider: {lo, hi, declared}; the script's range (`a := 0.3 in 0:1`) where it gives one.
 
-    The declared range is read from the Env (`ranges`, name → (lo, hi)) or
-    the parameter's last Definition (`range`), whichever the grammar keeps;
-    without one the slider spans value ± |value| (−1 to 1 around 0).
+    Without one the slider spans value ± |value| (−1 to 1 around 0).
     """
-    declared = None
-    for statement in statements:
-        if isinstance(statement, Definition) and statement.name == name and statement.kind == "parameter":
-            declared = getattr(statement, "range", None) or declared
-    declared = (getattr(env, "ranges", None) or {}).get(name, declared)
     if declared is not None:
         lo, hi = (float(v) for v in declared)
         return {"lo": lo, "hi": hi, "declared": True}
@@ -339,20 +330,14 @@ def check_limits(scene: Scene, limits: Limits) -> None:
         raise FsurfError(f"aa {scene.aa} is more than fsurf view's {limits.max_aa}; lower it or use --max-aa")
 
 
-# --- meshes, where this fsurf has them --------------------------------------------------
+# --- meshes --------------------------------------------------
 
 
-def find_mesher() -> Callable | None:
-    """fsurf's mesh function (scene → Mesh) where this fsurf has one, else None: the page hides its button."""
-    for module_name in ("fsurf.app.mesh", "fsurf.mesh"):
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError:
-            continue
-        mesher = getattr(module, "mesh", None)
-        if callable(mesher):
-            return mesher
-    return None
+def find_mesher() -> Callable:
+    """fsurf's mesh function (scene → Mesh), imported when the first page connects (it brings trimesh)."""
+    from fsurf.app.mesh import mesh
+
+    return mesh
 
 
 # --- the worker -------------------------------------------------------------------
@@ -636,7 +621,7 @@ class View:
             "name": self.name,
             "preview_side": PREVIEW_SIDE,
             "limits": dataclasses.asdict(self.limits),
-            "mesh_formats": list(MESH_TYPES) if self.mesher is not None else [],
+            "mesh_formats": list(MESH_TYPES),
             "image_formats": list(IMAGE_FORMATS),
         }
 
@@ -733,8 +718,6 @@ class View:
         job.page.send_binary(header, data)
 
     def _save_mesh(self, job: Job, scene: Scene, check) -> None:
-        if self.mesher is None:
-            raise FsurfError("this fsurf cannot make meshes yet")
         resolution = job.request.resolution
         if resolution is not None and not 2 <= resolution <= self.limits.max_mesh_resolution:
             limit = self.limits.max_mesh_resolution

@@ -453,26 +453,22 @@ def test_a_failing_job_is_reported_and_the_worker_goes_on():
 
 
 def test_default_slider_ranges():
-    assert viewer.slider_range("a", 0.4, [], None) == {"lo": 0.0, "hi": 0.8, "declared": False}
-    assert viewer.slider_range("a", -0.1, [], None) == {"lo": -0.2, "hi": 0.0, "declared": False}
-    assert viewer.slider_range("a", 0.0, [], None) == {"lo": -1.0, "hi": 1.0, "declared": False}
+    assert viewer.slider_range(0.4, None) == {"lo": 0.0, "hi": 0.8, "declared": False}
+    assert viewer.slider_range(-0.1, None) == {"lo": -0.2, "hi": 0.0, "declared": False}
+    assert viewer.slider_range(0.0, None) == {"lo": -1.0, "hi": 1.0, "declared": False}
 
 
-def test_declared_slider_ranges_are_read_where_the_grammar_keeps_them():
-    """`a := 0.3 in 0:1` (issue 18) keeps its range on the Definition or the Env; both are read."""
+def test_a_declared_range_is_the_sliders(tmp_path):
+    """`a := 0.3 in 0:1` spans its slider 0 to 1; a later `a := 0.5` without one drops it."""
 
-    @dataclasses.dataclass(frozen=True)
-    class RangedDefinition(viewer.Definition):
-        range: tuple | None = None
+    def sliders(script):
+        return {s["name"]: s for s in viewer.parse_script(script, tmp_path, False).info["parameters"]}
 
-    statements = [
-        RangedDefinition("a", "parameter", 0.3, 1, 1, range=(0.0, 1.0)),
-        RangedDefinition("b", "parameter", 2.0, 2, 1),
-    ]
-    assert viewer.slider_range("a", 0.3, statements, None) == {"lo": 0.0, "hi": 1.0, "declared": True}
-    assert viewer.slider_range("b", 2.0, statements, None)["declared"] is False
-    env = type("Env", (), {"ranges": {"b": (-4, 4)}})()
-    assert viewer.slider_range("b", 2.0, statements, env) == {"lo": -4.0, "hi": 4.0, "declared": True}
+    script = "a := 0.3 in 0:1\nb := 2\nx^2 + y^2 + z^2 = a + b\n"
+    found = sliders(script)
+    assert found["a"] == {"name": "a", "value": 0.3, "lo": 0.0, "hi": 1.0, "declared": True, "used": True}
+    assert found["b"]["declared"] is False and (found["b"]["lo"], found["b"]["hi"]) == (0.0, 4.0)
+    assert sliders(script + "a := 0.5\n")["a"]["declared"] is False
 
 
 def test_a_pinhole_camera_becomes_the_same_orbit():
@@ -514,15 +510,6 @@ def test_mesh_saves_go_through_fsurfs_mesher(monkeypatch):
     assert calls == [64]
 
 
-def test_without_meshes_the_page_has_no_mesh_button(monkeypatch):
-    monkeypatch.setattr(viewer, "find_mesher", lambda: None)
-    with viewer.running() as v, Client(v) as c:
-        assert c.hello["mesh_formats"] == []
-        message, _ = c.answer(c.send("save", script=SPHERE, format=".stl"))
-        assert message["type"] == "error" and "cannot make meshes" in message["message"]
-
-
-@pytest.mark.skipif(viewer.find_mesher() is None, reason="this fsurf has no meshes yet (issue 20)")
 def test_a_real_mesh_downloads(client):
     import trimesh
 
