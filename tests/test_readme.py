@@ -115,7 +115,7 @@ def test_the_commands_are_found():
 
 
 def test_the_error_example_prints_what_the_readme_shows(folder, monkeypatch, capsys):
-    (example,) = [b for b in blocks("") if b.startswith("$ fsurf")]
+    (example,) = [b for b in blocks("") if b.startswith("$ fsurf") and not b.startswith("$ fsurf view")]
     command, *shown = example.strip("\n").splitlines()
     monkeypatch.chdir(folder)
     assert cli.main(shlex.split(command[2:])[1:]) == 2

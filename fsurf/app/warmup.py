@@ -23,6 +23,9 @@ ENTRY_MODULES = (
     "fsurf.march.skip",
     "fsurf.march.certified",
     "fsurf.march.roots",
+    "fsurf.march.cells",
+    "fsurf.mesh.join",
+    "fsurf.mesh.distance",
     "fsurf.shade",
     "fsurf.app.sampling",
 )
@@ -56,6 +59,7 @@ def entries():
 def warm(report: Callable[[Warmed], None] | None = None) -> list[Warmed]:
     """Compile (or load) every entry point, then render the warm-up scenes; returns what each entry took."""
     from fsurf import jitcache
+    from fsurf.app.mesh import mesh
     from fsurf.render import render
     from fsurf.scene import scene_from_text
 
@@ -71,6 +75,7 @@ def warm(report: Callable[[Warmed], None] | None = None) -> list[Warmed]:
                 report(out[-1])
         for text in SCENES:
             render(scene_from_text(text, source="<warmup>"))
+        mesh("x^2 + y^2 + z^2 = 1", bounds=(-1.5, 1.5), resolution=8)  # the mesher's serial stages too
     finally:
         jitcache.announce = announce
     return out

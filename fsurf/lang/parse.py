@@ -144,7 +144,7 @@ def fourier_files(text: str, source: str = "<input>") -> list[tuple[str, int, in
     files = []
     for node in tree.iter_subtrees_topdown():
         if node.data == "fourier":
-            token = node.children[1]
+            token = next(c for c in node.children if isinstance(c, Token) and c.type in ("STRING", "PATH"))
             files.append((str(token)[1:-1] if token.type == "STRING" else str(token), token.line, token.column))
     return files
 

@@ -653,7 +653,7 @@ def _fans(surface, params, grid, n, base, values, quads, tube, edges, arcs, face
 
 
 def _compile_serial(signature, function):
-    """`function` compiled for `signature` and cached like jitcache.compile_parallel's, but serial: blocks
+    """`function` compiled for `signature` and cached like a jitcache.Entry, but serial: blocks
     run in parallel on threads instead (the stages release the GIL). A parallel region per stage and
     block cost 10-20 ms of thread wake-ups on a busy machine, more than most blocks' work."""
     with compiled_modules():

@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 
 BAND = 2  # grid cells around each triangle's bounding box where distances are computed exactly
 SWEEPS = 2  # rounds of the six axis sweeps that carry the nearest triangle outwards
@@ -200,14 +200,34 @@ def distances(vertices: np.ndarray, faces: np.ndarray, bounds, shape, signed: bo
     return best
 
 
-@functools.cache
-def _compiled():
-    """(band, sweep, signs), parallel, compiled once per machine (numba's cache keeps them)."""
+def _types():
     f8_1d, f8_2d, f8_3d = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
     i8_2d, i8_3d = types.int64[:, ::1], types.int64[:, :, ::1]
-    mesh = (f8_2d, i8_2d)
-    axes = (f8_1d, f8_1d, f8_1d)
-    band = compile_parallel(types.void(*mesh, *axes, f8_1d, f8_1d, f8_3d, i8_3d), _band)
-    sweep = compile_parallel(types.void(*mesh, *axes, f8_3d, i8_3d, types.int64), _sweep)
-    signs = compile_parallel(types.void(*mesh, f8_2d, types.float64[:, :, ::1], f8_2d, *axes, i8_3d, f8_3d), _signs)
-    return band, sweep, signs
+    return f8_1d, f8_2d, f8_3d, i8_2d, i8_3d, (f8_2d, i8_2d), (f8_1d, f8_1d, f8_1d)
+
+
+def _band_signature():
+    f8_1d, _, f8_3d, _, i8_3d, mesh, axes = _types()
+    return types.void(*mesh, *axes, f8_1d, f8_1d, f8_3d, i8_3d)
+
+
+def _sweep_signature():
+    _, _, f8_3d, _, i8_3d, mesh, axes = _types()
+    return types.void(*mesh, *axes, f8_3d, i8_3d, types.int64)
+
+
+def _signs_signature():
+    _, f8_2d, f8_3d, _, i8_3d, mesh, axes = _types()
+    return types.void(*mesh, f8_2d, f8_3d, f8_2d, *axes, i8_3d, f8_3d)
+
+
+ENTRIES = (
+    Entry("mesh distance band", _band, _band_signature, estimate_s=3.0),
+    Entry("mesh distance sweep", _sweep, _sweep_signature, estimate_s=3.0),
+    Entry("mesh distance signs", _signs, _signs_signature, estimate_s=3.0),
+)
+
+
+def _compiled():
+    """(band, sweep, signs), parallel, compiled once per machine (numba's cache keeps them)."""
+    return tuple(entry.load() for entry in ENTRIES)

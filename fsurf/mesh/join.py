@@ -9,12 +9,10 @@ handful of temporaries the size of the mesh and took several times longer.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 
 BUCKET = 4  # keys per bucket of the lookup table, on average
 
@@ -70,14 +68,17 @@ def _join(sorted_keys, order, starts, shift, quads, fans, positions, faces, foun
         found[nq + f] = ok
 
 
-@functools.cache
+def _signature():
+    i8_1d, i8_2d = types.int64[::1], types.int64[:, ::1]
+    return types.void(i8_1d, i8_1d, i8_1d, types.int64, i8_2d, i8_2d, types.float64[:, ::1], i8_2d, types.uint8[::1])
+
+
+ENTRY = Entry("mesh join", _join, _signature, estimate_s=3.0)
+
+
 def load():
     """The compiled join (numba's cache keeps it per machine)."""
-    i8_1d, i8_2d = types.int64[::1], types.int64[:, ::1]
-    signature = types.void(
-        i8_1d, i8_1d, i8_1d, types.int64, i8_2d, i8_2d, types.float64[:, ::1], i8_2d, types.uint8[::1]
-    )
-    return compile_parallel(signature, _join)
+    return ENTRY.load()
 
 
 def join(sorted_keys, order, quads, fans, positions) -> tuple[np.ndarray, int]:

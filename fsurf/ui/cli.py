@@ -308,18 +308,24 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     view = sub.add_parser("view", help="a local web page: type the script, drag to orbit, slide the parameters")
-    view.add_argument("script", nargs="?", help="a .fsurf script to start from")
-    view.add_argument("--port", type=int, default=0, help="the port on 127.0.0.1 (default: any free one)")
-    view.add_argument("--no-browser", action="store_true", help="print the address, do not open a browser")
+    view.add_argument("script", nargs="?", help="a .fsurf script to start from (default: an example scene)")
+    view.add_argument("--port", type=int, default=0, metavar="N", help=_help("the port on 127.0.0.1", "any free one"))
+    view.add_argument(
+        "--no-browser", action="store_true", help=_help("print the address, do not open a browser", "off: opens one")
+    )
     view.add_argument(
         "--data-root",
         metavar="FOLDER",
-        help="the folder fourier() files may come from, absolute names allowed (default: this folder, relative names)",
+        help=_help(
+            "the folder fourier() files may come from, absolute names allowed", "this folder, relative names only"
+        ),
     )
-    view.add_argument("--token", help="the address's token (default: a new random one at each start)")
-    view.add_argument("--max-pixels", type=int, metavar="N", help="the largest image, in pixels (default 2048²)")
-    view.add_argument("--max-aa", type=int, metavar="N", help="the most supersampling an image may ask (default 4)")
-    view.add_argument("--max-seconds", type=float, metavar="S", help="the longest one render may march (default 60)")
+    view.add_argument(
+        "--token", metavar="TEXT", help=_help("the address's token (16 or more letters)", "a new random one each start")
+    )
+    view.add_argument("--max-pixels", type=int, metavar="N", help=_help("the largest image, in pixels", "2048²"))
+    view.add_argument("--max-aa", type=int, metavar="N", help=_help("the most supersampling an image may ask", "4"))
+    view.add_argument("--max-seconds", type=float, metavar="S", help=_help("the longest one render may march", "60"))
 
     gallery = sub.add_parser("gallery", help="render gallery/*.fsurf and write the gallery index")
     gallery.add_argument("folder", nargs="?", help="a folder of .fsurf scripts (default: the project's gallery/)")

@@ -488,8 +488,9 @@ def test_narrow_boxes_give_narrow_results(name, data):
     a, b = data.draw(narrow(lo, hi)), data.draw(narrow(-50.0 if name == "ipow" else lo, hi))
     result = getattr(iv, name)(a, b)
     ulps = ULPS
-    if name == "ipow":  # exp(v log u): log's rounding grows |v log u| times through the product and exp
-        ulps += 4 * max(abs(v * math.log(u)) for u in a for v in b)
+    if name == "ipow":  # exp(v log u): log and the product each widened outward, up to 3 ulps of w = v log u
+        # on each side, and exp turns w's width into the result's relative width: 6 |w| ulps across
+        ulps += 6 * max(abs(v * math.log(u)) for u in a for v in b)
     with mp.workprec(PRECISION):
         exact = EXACT_BINARY[name](a, b)
         exact = tuple(mpf(v.numerator) / v.denominator if isinstance(v, Fraction) else v for v in exact)
