@@ -136,13 +136,17 @@ def compile_interval(expr: sympy.Expr, parameters: tuple[str, ...] = (), equatio
     """The compiled interval kernel for F = `expr` (cached on disk like the point kernel)."""
     from fsurf.kernels import cache, surface
 
-    source = generate_source(expr, surface.gradient(expr), tuple(parameters), equation)
+    table = surface.is_long_polynomial(expr) and surface.numeric_terms(expr) is not None  # its gradient is in p
+    source = generate_source(expr, None if table else surface.gradient(expr), tuple(parameters), equation)
     return cache.load_generated(source, "interval").interval
 
 
 def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), equation: str = "") -> str:
     """The interval kernel's source: bounds of F, Fx, Fy, Fz over a box."""
-    from fsurf.kernels.surface import comment, common_parts, source_names
+    from fsurf.kernels.surface import comment, common_parts, is_long_polynomial, numeric_terms, source_names
+
+    if is_long_polynomial(expr) and numeric_terms(expr) is not None:
+        return _table_source(expr, equation)
 
     # the same fourier calls, in the same order, as the point kernel: they share `p`
     calls, temps, (f, fx, fy, fz), names = common_parts(expr, grad, parameters)
@@ -193,3 +197,31 @@ def generate_source(expr: sympy.Expr, grad, parameters: tuple[str, ...] = (), eq
         "",
     ]
     return "\n".join(lines)
+
+
+def _table_source(expr: sympy.Expr, equation: str) -> str:
+    """A long polynomial with numeric coefficients: bounds from its table of monomials in p (the point kernel's)."""
+    from fsurf.kernels import monomials
+    from fsurf.kernels.surface import comment
+
+    return "\n".join(
+        [
+            "# fsurf interval kernel: generated, do not edit.",
+            *comment("equation", equation or sympy.sstr(expr)),
+            "# F(x, y, z): a polynomial, read from p[int(p[0])] as a table of monomials",
+            "# every value is an interval (lo, hi) that contains F (and its gradient) over the box",
+            f"# inclusion functions: fsurf/kernels/inclusion.py {inclusion.SOURCE_HASH}",
+            f"# evaluator:  fsurf.kernels.monomials {monomials.SOURCE_HASH}",
+            "from numba import njit",
+            "",
+            "from fsurf.kernels.monomials import ipolynomial_eval",
+            "",
+            "",
+            f'@njit("{INTERVAL_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
+            "def interval(xlo, xhi, ylo, yhi, zlo, zhi, p):",
+            '    """Bounds of F, dF/dx, dF/dy, dF/dz over the box, by Horner\'s rule in interval arithmetic."""',
+            "    f, fx, fy, fz = ipolynomial_eval(p, int(p[0]), (xlo, xhi), (ylo, yhi), (zlo, zhi))",
+            "    return f[0], f[1], fx[0], fx[1], fy[0], fy[1], fz[0], fz[1]",
+            "",
+        ]
+    )

@@ -103,10 +103,9 @@ def plan(expr, parameters: tuple[str, ...], equation: str, *, method: str, enabl
 @functools.lru_cache(maxsize=64)
 def _generated(expr, parameters: tuple[str, ...], equation: str):
     """(degree, monomial count, `along_ray` source, its operation count), remembered: a re-render skips sympy."""
-    poly = sympy.Poly(expr, *COORDINATES)
-    terms = sorted(poly.terms())
-    source, operations = generate_source(expr, terms, parameters, equation)
-    return poly.total_degree(), len(terms), source, operations
+    terms = surface.monomials(expr)  # read off an expanded sum's terms; sympy.Poly for any other polynomial
+    source, operations = generate_source(expr, terms, parameters, equation, limit=MAX_OPERATIONS)
+    return max((sum(e) for e, _ in terms), default=0), len(terms), source, operations
 
 
 @functools.lru_cache(maxsize=64)
@@ -117,7 +116,9 @@ def compile_polynomial(expr, parameters: tuple[str, ...], equation: str = "") ->
     return PolynomialSurface(degree, monomials, module.along_ray, source, operations)
 
 
-def generate_source(expr, terms, parameters: tuple[str, ...] = (), equation: str = "") -> tuple[str, int]:
+def generate_source(
+    expr, terms, parameters: tuple[str, ...] = (), equation: str = "", limit: int | None = None
+) -> tuple[str, int]:
     """The `along_ray` kernel's source for F's monomials `terms` ((i, j, k), coefficient), and its operation count.
 
     Along the ray x = bx + s dx (likewise y, z), x^i is a polynomial in s whose
@@ -183,6 +184,8 @@ def generate_source(expr, terms, parameters: tuple[str, ...] = (), equation: str
     ]
     body.append("    return " + (" + ".join(sizes) if len(sizes) < 4 else _wrapped(sizes)))
     operations = sum(line.count(" * ") + line.count(" + ") + line.count(" - ") for line in body)
+    if limit is not None and operations > limit:
+        return "", operations  # too long to compile: plan() marches instead, so its text is never needed
 
     helpers = []
     for name in sorted(printer.helpers):

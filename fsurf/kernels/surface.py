@@ -62,6 +62,7 @@ class Kernel:
     operations: int  # operation count of the generated code
     fourier: tuple = ()  # a fsurf.fourier.series.FourierTerm per fourier_eval call, in the order of their offsets in p
     gradient_bound: float | None = None  # a bound on |∇F| when F is numbers times fourier terms plus a constant
+    tables: tuple = ()  # a long polynomial's monomials (fsurf.kernels.monomials), after the fourier blocks in p
 
     def parameter_array(self, values: dict[str, float]) -> np.ndarray:
         """The `p` argument: parameter values in the kernel's order, then each fourier term's offset and data."""
@@ -69,9 +70,9 @@ class Kernel:
         if missing:
             raise FsurfError(f"parameter '{missing[0]}' has no value")
         scalars = [float(values[n]) for n in self.parameters]
-        if not self.fourier:
+        if not self.fourier and not self.tables:
             return np.array(scalars or [0.0], dtype=np.float64)
-        blocks = [term.block for term in self.fourier]
+        blocks = [term.block for term in self.fourier] + list(self.tables)
         offsets = len(scalars) + len(blocks) + np.cumsum([0] + [len(b) for b in blocks[:-1]])
         return np.concatenate([np.array(scalars, dtype=np.float64), offsets.astype(np.float64), *blocks])
 
@@ -251,12 +252,20 @@ def _balanced_call(text: str) -> bool:
 
 def gradient(expr: sympy.Expr) -> list[sympy.Expr]:
     """∇F by sympy, refusing expressions whose derivatives explode."""
+    if is_long_polynomial(expr):  # sympy.diff takes seconds over a long sum: each monomial's derivative, directly
+        terms = monomials(expr)
+        return [sympy.Add(*(c * e[a] * _monomial(e, a) for e, c in terms if e[a])) for a in range(3)]
     if sympy.count_ops(expr) > MAX_OPERATIONS:
         raise FsurfError(f"the equation is too large to compile (more than {MAX_OPERATIONS} operations)")
     grad = [sympy.diff(expr, c) for c in COORDINATES]
     if any(g.has(sympy.Derivative) for g in grad):
         raise FsurfError("fsurf cannot differentiate this equation symbolically")
     return grad
+
+
+def _monomial(exponents, lowered: int) -> sympy.Expr:
+    """x^i y^j z^k with the exponent of axis `lowered` one less: a monomial's derivative, less its factor."""
+    return sympy.Mul(*(c ** (n - (a == lowered)) for a, (c, n) in enumerate(zip(COORDINATES, exponents, strict=True))))
 
 
 def rewritings(expr: sympy.Expr) -> list[sympy.Expr]:
@@ -353,7 +362,7 @@ GENERATED_NAMES = frozenset(
     {"x", "y", "z", "p", "c", "f", "fx", "fy", "fz", "math", "njit", "surface", "interval", "along_ray", "fourier_eval"}
     | set(HELPERS)
 )
-_GENERATED_PATTERN = re.compile(r"t\d+|q_*\d+[xyz]?|p_\d+|_.*")  # cse's temporaries, fourier values, renamed parameters
+_GENERATED_PATTERN = re.compile(r"[tc]\d+|[xyz]\d+|q_*\d+[xyz]?|p_\d+|_.*")  # temporaries, powers, fourier values
 
 
 def source_names(parameters: tuple[str, ...]) -> dict[str, str]:
@@ -395,7 +404,7 @@ def count_operations(temps, results) -> int:
 
 def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> tuple[str, int]:
     """The kernel's Python source for F = `expr`, and its operation count."""
-    source, operations, _ = _generate(expr, parameters, equation)
+    source, operations, _, _ = _generate(expr, parameters, equation)
     return source, operations
 
 
@@ -416,30 +425,39 @@ def common_parts(expr: sympy.Expr, grad, parameters: tuple[str, ...]):
 
 
 def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
-    """(source, operation count, fourier calls): each distinct fourier term is evaluated once."""
-    compiled = rewritten(expr)
-    grad = gradient(compiled)
-    calls, temps, results, names = common_parts(compiled, grad, parameters)
-    operations = count_operations(temps, results)
-    plain = fourier_spec.extract([compiled, *grad], parameters)[0]  # fourier terms as symbols, as in the code
-    counts = f"{int(sum(sympy.count_ops(v) for v in plain))} without cse"
-    if compiled != expr:
-        counts += f"; F alone {sympy.count_ops(compiled)}, {sympy.count_ops(expr)} as written"
-    f, *grad = results
-    printer = Printer(names)
-    slots = range(len(parameters), len(parameters) + len(calls))
-    evaluations = []
-    for slot, call in zip(slots, calls, strict=True):
-        args = ", ".join(printer.expr(a) for a in call.args)
-        evaluations.append(f"    {', '.join(call.names)} = fourier_eval(p, int(p[{slot}]), {args})")
-    body = []
-    for symbol, value in temps:
-        body.append(f"    {symbol} = {printer.expr(value)}")
-        names[symbol] = str(symbol)
-    returns = [printer.expr(v) for v in (f, *grad)]
-    code = "\n".join(evaluations + body + returns) + "".join(HELPERS[name] for name in printer.helpers)
-
+    """(source, operation count, fourier calls, tables): each distinct fourier term is evaluated once."""
     in_source = source_names(parameters)
+    terms = numeric_terms(expr) if is_long_polynomial(expr) else None
+    if terms is not None:
+        return _table_source(expr, terms, equation)
+    if is_long_polynomial(expr):
+        compiled, calls, slots = expr, [], range(0)
+        printer = Printer({sympy.Symbol(n, real=True): in_source[n] for n in parameters})
+        body, described = _polynomial_body(expr, printer)
+        operations = sum(line.count(" * ") + line.count(" + ") + line.count(" - ") for line in body)
+        evaluations = []
+    else:
+        compiled = rewritten(expr)
+        grad = gradient(compiled)
+        calls, temps, results, names = common_parts(compiled, grad, parameters)
+        operations = count_operations(temps, results)
+        plain = fourier_spec.extract([compiled, *grad], parameters)[0]  # fourier terms as symbols, as in the code
+        described = f"after cse; {int(sum(sympy.count_ops(v) for v in plain))} without cse"
+        if compiled != expr:
+            described += f"; F alone {sympy.count_ops(compiled)}, {sympy.count_ops(expr)} as written"
+        printer = Printer(names)
+        slots = range(len(parameters), len(parameters) + len(calls))
+        evaluations = []
+        for slot, call in zip(slots, calls, strict=True):
+            args = ", ".join(printer.expr(a) for a in call.args)
+            evaluations.append(f"    {', '.join(call.names)} = fourier_eval(p, int(p[{slot}]), {args})")
+        body = []
+        for symbol, value in temps:
+            body.append(f"    {symbol} = {printer.expr(value)}")
+            names[symbol] = str(symbol)
+        body += [f"    {name} = {printer.expr(v)}" for name, v in zip(("f", "fx", "fy", "fz"), results, strict=True)]
+    code = "\n".join(evaluations + body) + "".join(HELPERS[name] for name in printer.helpers)
+
     header = [
         "# fsurf surface kernel: generated, do not edit.",
         *comment("equation", equation or sympy.sstr(expr)),
@@ -452,7 +470,7 @@ def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
             for line in comment("fourier", f"{call.names[0]} = {call.spec.text()}, its data at p[int(p[{slot}])]")
         ],
         *([f"# evaluator:  fsurf.fourier.evaluate {_evaluator_hash()}"] if calls else []),
-        f"# operations: {operations} (F and gradient, after cse; {counts})",
+        f"# operations: {operations} (F and gradient, {described})",
         f"# kernel format {KERNEL_FORMAT}",
         *(["import math", ""] if "math." in code else []),
         "from numba import njit",
@@ -471,14 +489,125 @@ def _generate(expr: sympy.Expr, parameters: tuple[str, ...], equation: str):
         *args,
         *evaluations,
         *body,
-        f"    f = {returns[0]}",
-        f"    fx = {returns[1]}",
-        f"    fy = {returns[2]}",
-        f"    fz = {returns[3]}",
         "    return f, fx, fy, fz",
         "",
     ]
-    return "\n".join(header + helpers + function), operations, calls
+    return "\n".join(header + helpers + function), operations, calls, ()
+
+
+def _table_source(expr: sympy.Expr, terms, equation: str):
+    """A long polynomial with numeric coefficients: its monomials as a table in p, the same code for all of them."""
+    from fsurf.kernels import monomials
+
+    block = monomials.table(terms)
+    operations = 8 * len(terms)  # a Horner step of F and of each derivative per monomial
+    lines = [
+        "# fsurf surface kernel: generated, do not edit.",
+        *comment("equation", equation or sympy.sstr(expr)),
+        *comment("F(x, y, z)", f"a polynomial of {len(terms)} monomials, read from p[int(p[0])] as a table"),
+        "# parameters: none",
+        f"# evaluator:  fsurf.kernels.monomials {monomials.SOURCE_HASH}",
+        f"# operations: {operations} (F and gradient: Horner's rule over the table; this code serves every such F)",
+        f"# kernel format {KERNEL_FORMAT}",
+        "from numba import njit",
+        "",
+        "from fsurf.kernels.monomials import polynomial_eval",
+        "",
+        "",
+        f'@njit("{SURFACE_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
+        "def surface(x, y, z, p):",
+        '    """F and its gradient (dF/dx, dF/dy, dF/dz) at one point, from the table of monomials in p."""',
+        "    return polynomial_eval(p, int(p[0]), x, y, z)",
+        "",
+    ]
+    return "\n".join(lines), operations, [], (block,)
+
+
+def numeric_terms(expr: sympy.Expr):
+    """A long polynomial's monomials when every coefficient is a number (its kernel is then a table), else None."""
+    from fsurf.kernels.monomials import numeric_terms as terms_of
+
+    return terms_of(expr)
+
+
+# --- long polynomials ----------------------------------------------------------------------
+
+LONG_POLYNOMIAL_TERMS = 24  # an expanded polynomial with more terms is compiled term by term (no sympy.diff, no cse)
+SUM_CHUNK = 48  # terms a line: long sums are accumulated line by line (Python's compiler recurses on a long sum)
+
+
+def is_long_polynomial(expr: sympy.Expr) -> bool:
+    """True for an expanded polynomial in x, y, z of more than LONG_POLYNOMIAL_TERMS monomials (no fourier terms).
+
+    sympy's diff and cse take seconds over such a sum and give nothing back:
+    its gradient is a polynomial too, and its terms share only powers.
+    """
+    return (
+        isinstance(expr, sympy.Add)
+        and len(expr.args) > LONG_POLYNOMIAL_TERMS
+        and not expr.has(fourier_spec.Fourier)
+        and _is_expanded_polynomial(expr)
+    )
+
+
+def monomials(expr: sympy.Expr) -> list[tuple[tuple[int, int, int], sympy.Expr]]:
+    """F's monomials ((i, j, k), coefficient), sorted; coefficients may hold parameters."""
+    from fsurf.kernels.monomials import terms_of
+
+    terms = terms_of(expr)
+    return list(terms) if terms is not None else sorted(sympy.Poly(expr, *COORDINATES).terms())
+
+
+def _polynomial_body(expr: sympy.Expr, printer: Printer) -> tuple[list[str], str]:
+    """The kernel body of a long polynomial F: shared powers, then F and its gradient summed term by term.
+
+    Code size and compile time stay linear in the number of terms: the
+    powers x2 = x * x, x3 = x2 * x, ... are computed once, each term is its
+    coefficient times at most three of them, and each sum is accumulated
+    SUM_CHUNK terms a line. Coefficients that hold parameters are computed
+    once from `p` (sympy's cse over them alone).
+    """
+    terms = monomials(expr)
+    symbolic = [(e, c) for e, c in terms if not c.is_Number]
+    temps, values = sympy.cse([c for _, c in symbolic], symbols=sympy.numbered_symbols("t"), order="none")
+    body = []
+    for symbol, value in temps:
+        body.append(f"    {symbol} = {printer.expr(value)}")
+        printer.names[symbol] = str(symbol)
+    named = {}  # the exponents of a term whose coefficient holds parameters → its name in the code
+    for m, ((e, _), value) in enumerate(zip(symbolic, values, strict=True)):
+        body.append(f"    c{m} = {printer.expr(value)}")
+        named[e] = f"c{m}"
+    for axis, var in enumerate("xyz"):
+        for n in range(2, max((e[axis] for e, _ in terms), default=0) + 1):
+            body.append(f"    {var}{n} = {_power(var, n - 1)} * {var}")
+    for name, axis in (("f", None), ("fx", 0), ("fy", 1), ("fz", 2)):
+        parts = []
+        for e, c in terms:
+            if axis is None:
+                parts.append(_term(c, 1, e, named.get(e)))
+            elif e[axis]:
+                lowered = tuple(n - (a == axis) for a, n in enumerate(e))
+                parts.append(_term(c, e[axis], lowered, named.get(e)))
+        parts = parts or ["0.0"]
+        for start in range(0, len(parts), SUM_CHUNK):
+            chunk = " + ".join(parts[start : start + SUM_CHUNK]).replace("+ -", "- ")
+            body.append(f"    {name} {'=' if start == 0 else '+='} {chunk}")
+    return body, f"a sum of {len(terms)} monomials over shared powers"
+
+
+def _power(var: str, n: int) -> str:
+    return var if n == 1 else f"{var}{n}"
+
+
+def _term(coefficient, scale: int, exponents, name: str | None) -> str:
+    """coefficient · scale · x^i y^j z^k as code: a number, or the coefficient's name when it holds parameters."""
+    factors = [_power(var, n) for var, n in zip("xyz", exponents, strict=True) if n]
+    if name is None:
+        text = repr(float(coefficient * scale))
+    else:
+        text = name if scale == 1 else f"{float(scale)!r} * {name}"
+    return " * ".join([text, *factors])
 
 
 # --- compiling and caching ---------------------------------------------------------
@@ -488,7 +617,7 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     """The compiled kernel for F = `expr`: from memory, from the disk cache, or compiled now."""
     global compile_count
     parameters = tuple(parameters)
-    source, operations, calls = _generated(expr, parameters, equation)
+    source, operations, calls, tables = _generated(expr, parameters, equation)
     terms = ()
     if calls:  # bad data files fail before compiling; the series' module loads only for them
         from fsurf.fourier.series import prepare
@@ -517,7 +646,9 @@ def compile_surface(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
         kernel = _loaded[key]
     if (kernel.expr, kernel.parameters, kernel.source) != (expr, parameters, source):
         # the same code for another equation (other parameter names, another way to write it): its own description
-        kernel = replace(kernel, expr=expr, parameters=parameters, source=source)
+        kernel = replace(kernel, expr=expr, parameters=parameters, source=source, operations=operations)
+    if tables:
+        kernel = replace(kernel, tables=tables)
     return _with_data(kernel, expr, terms)
 
 

@@ -1,0 +1,116 @@
+"""Long polynomials: a table of monomials in p (numeric coefficients) or code linear in their number (parameters).
+
+The table's evaluators must agree with sympy on F and its gradient, the
+interval evaluator must enclose every value it bounds, every long numeric
+polynomial must share one kernel (so a new one compiles nothing), and the
+generated code for a long polynomial with parameters must stay linear in its
+number of terms.
+"""
+
+import random
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy
+
+import fsurf
+from fsurf.kernels import cache, interval, monomials, surface
+from fsurf.lang.parse import parse
+from fsurf.symbols import COORDINATES, X, Y, Z
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lang"))
+from test_long_input import polynomial  # noqa: E402
+
+
+def random_polynomial(rng: random.Random, terms: int, degree: int) -> sympy.Expr:
+    total = sympy.Integer(0)
+    for _ in range(terms):
+        i, j, k = (rng.randint(0, degree) for _ in range(3))
+        total += sympy.Rational(rng.randint(-90, 90), rng.randint(1, 9)) * X**i * Y**j * Z**k
+    return total
+
+
+def exact(expr, point):
+    values = dict(zip(COORDINATES, (sympy.Rational(v) for v in point), strict=True))
+    return [float(e.xreplace(values)) for e in (expr, *(sympy.diff(expr, c) for c in COORDINATES))]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_table_evaluates_f_and_its_gradient(seed):
+    rng = random.Random(seed)
+    expr = random_polynomial(rng, rng.choice([1, 2, 5, 40]), rng.choice([1, 3, 12, 20])) + rng.choice([0, 3])
+    terms = monomials.terms_of(sympy.expand(expr))
+    block = monomials.table(terms)
+    p = np.concatenate([[1.0], block])
+    for point in np.random.default_rng(seed).uniform(-1.2, 1.2, (8, 3)):
+        got = monomials._evaluate(p, 1, *point)
+        want = exact(expr, point)
+        scale = 1 + sum(abs(float(c)) * 1.2 ** sum(e) for e, c in terms) * 30
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-13 * scale), (got, want)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_interval_table_encloses_what_it_bounds(seed):
+    rng = random.Random(100 + seed)
+    expr = sympy.expand(random_polynomial(rng, 30, 8) - 2)
+    p = np.concatenate([[1.0], monomials.table(monomials.terms_of(expr))])
+    gen = np.random.default_rng(seed)
+    for _ in range(10):
+        lo = gen.uniform(-1.5, 1.0, 3)
+        hi = lo + gen.uniform(0, 0.6, 3)
+        bounds = monomials._ievaluate(p, 1, *((a, b) for a, b in zip(lo, hi, strict=True)))
+        for point in gen.uniform(lo, hi, (40, 3)):
+            for value, (a, b) in zip(monomials._evaluate(p, 1, *point), bounds, strict=True):
+                assert a <= value <= b
+
+
+def test_every_long_numeric_polynomial_shares_one_kernel():
+    """A new long polynomial compiles nothing: its kernel's code is the same, its monomials are data in p."""
+    first, second = (parse(polynomial(300, seed=s))[0][0] for s in (1, 2))
+    assert first.expr != second.expr
+    a = surface.generate_source(first.expr, (), first.text)[0]
+    b = surface.generate_source(second.expr, (), second.text)[0]
+    assert cache.digest(a) == cache.digest(b)
+    assert len(a.splitlines()) < 30  # whatever the number of terms
+    ka = surface.compile_surface(first.expr, (), first.text)
+    compiled = surface.compile_count
+    kb = surface.compile_surface(second.expr, (), second.text)
+    assert surface.compile_count == compiled and kb.surface is ka.surface
+    pa, pb = ka.parameter_array({}), kb.parameter_array({})
+    for point in ((0.3, -0.2, 0.5), (1.1, 0.7, -0.9)):
+        assert kb.surface(*point, pb)[0] == pytest.approx(exact(second.expr, point)[0], rel=1e-12)
+        assert ka.surface(*point, pa)[0] == pytest.approx(exact(first.expr, point)[0], rel=1e-12)
+    source = interval.generate_source(second.expr, None, (), second.text)
+    assert "ipolynomial_eval" in source and cache.digest(source) == cache.digest(
+        interval.generate_source(first.expr, None, (), first.text)
+    )
+
+
+def test_a_long_polynomial_with_a_parameter_is_code_linear_in_its_terms():
+    sizes = []
+    for n in (60, 240):
+        text = "a := 0.5; " + polynomial(n, seed=n).replace(" = 1", " + a x^3 y = 1")
+        equation = parse(text)[0][-1]
+        source, operations = surface.generate_source(equation.expr, equation.parameters, equation.text)
+        assert "polynomial_eval" not in source and "c0 = " in source  # the coefficient with a, computed from p
+        code = [line for line in source.splitlines() if not line.startswith("#")]
+        assert max(len(line) for line in code) < 100 * surface.SUM_CHUNK  # sums are split into lines
+        sizes.append((len(equation.expr.args), operations))
+        kernel = surface.compile_surface(equation.expr, equation.parameters, equation.text)
+        p = kernel.parameter_array({"a": 0.5})
+        expr = equation.expr.xreplace({sympy.Symbol("a", real=True): sympy.Rational(1, 2)})
+        for point in ((0.3, -0.2, 0.5), (-1.1, 0.4, 0.9)):
+            assert np.allclose(kernel.surface(*point, p), exact(expr, point), rtol=1e-12, atol=1e-9)
+    (n1, ops1), (n2, ops2) = sizes
+    assert ops2 / ops1 < 1.5 * n2 / n1  # operations grow with the terms, not faster
+
+
+def test_a_long_polynomial_renders_and_its_gradient_is_fast():
+    equation = parse(polynomial(250))[0][0]
+    grad = surface.gradient(equation.expr)  # read off the monomials, not sympy.diff
+    assert sympy.expand(grad[0] - sympy.diff(equation.expr, X)) == 0
+    r = fsurf.render(polynomial(250), width=32, height=32, bounds=(-1.5, 1.5))
+    assert r.kernel.tables and np.isfinite(r.rgba).all()
+    assert "monomials" in r.stats["solver"]
