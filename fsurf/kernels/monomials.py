@@ -242,3 +242,72 @@ def _ievaluate(q, off, x, y, z):
         fy = imul(fy, xg)
         fz = imul(fz, xg)
     return f, fx, fy, fz
+
+
+# ---- along a ray: the polynomial solver's coefficients ---------------------------------------
+
+
+@_jit(inline="always")
+def along_eval(p, off, bx, by, bz, dx, dy, dz, c):
+    """c[e] = the coefficient of s^e in F(b + s D) for the table at p[off:]; returns the sum of |terms|.
+
+    What fsurf.kernels.polynomial generates per equation, read from the
+    table instead: the same products in the same grouping (z^k summed per
+    x^i y^j, times x^i y^j), so the same rounding bound holds
+    (PolynomialSurface.rounding), and a new polynomial compiles nothing.
+    """
+    return _along(_borrowed(p), off, bx, by, bz, dx, dy, dz, c)
+
+
+@_jit(inline="always")
+def _ray_powers(b, d, top):
+    """powers[i, k] = the coefficient of s^k in (b + s d)^i, for i ≤ top."""
+    powers = np.zeros((top + 1, top + 1))
+    powers[0, 0] = 1.0
+    for i in range(1, top + 1):
+        for k in range(i + 1):
+            value = b * powers[i - 1, k] if k < i else 0.0
+            if k > 0:
+                value += d * powers[i - 1, k - 1]
+            powers[i, k] = value
+    return powers
+
+
+@_jit
+def _along(q, off, bx, by, bz, dx, dy, dz, c):
+    top = c.shape[0] - 1  # the degree: no exponent is above it
+    px, py, pz = _ray_powers(bx, dx, top), _ray_powers(by, dy, top), _ray_powers(bz, dz, top)
+    sizes = np.empty((3, top + 1))  # (|b| + |d|)^i per axis: what each factor's size is measured by
+    for axis, a in enumerate((abs(bx) + abs(dx), abs(by) + abs(dy), abs(bz) + abs(dz))):
+        sizes[axis, 0] = 1.0
+        for i in range(1, top + 1):
+            sizes[axis, i] = sizes[axis, i - 1] * a
+    c[:] = 0.0
+    qz = np.empty(top + 1)  # Σ_k a z(s)^k for one x^i y^j
+    w = np.empty(top + 1)  # x(s)^i y(s)^j
+    size = 0.0
+    pos = off + 1
+    for _ in range(int(q[off])):
+        i, groups = int(q[pos]), int(q[pos + 1])
+        pos += 2
+        for _ in range(groups):
+            j, count = int(q[pos]), int(q[pos + 1])
+            pos += 2
+            deepest = int(q[pos])  # the terms' exponents of z descend
+            qz[: deepest + 1] = 0.0
+            scale = sizes[0, i] * sizes[1, j]
+            for _ in range(count):
+                k, a = int(q[pos]), q[pos + 1]
+                pos += 2
+                for e in range(k + 1):
+                    qz[e] += a * pz[k, e]
+                size += abs(a) * scale * sizes[2, k]
+            for u in range(i + j + 1):
+                s = 0.0
+                for t in range(max(0, u - j), min(i, u) + 1):
+                    s += px[i, t] * py[j, u - t]
+                w[u] = s
+            for u in range(i + j + 1):
+                for v in range(deepest + 1):
+                    c[u + v] += w[u] * qz[v]
+    return size

@@ -92,6 +92,9 @@ def plan(expr, parameters: tuple[str, ...], equation: str, *, method: str, enabl
         degree = sympy.Poly(expr, *COORDINATES).total_degree() if bound <= 2 * MAX_DEGREE else bound
         if degree > MAX_DEGREE:
             return Plan(None, f"marching (degree {degree} is above {MAX_DEGREE})")
+    if surface.is_long_polynomial(expr) and surface.numeric_terms(expr) is not None:
+        solver = compile_table(expr, equation)  # the same code for every such F: nothing to compile
+        return Plan(solver, f"polynomial (degree {solver.degree}, {solver.monomials} monomials read from a table)")
     degree, monomials, source, operations = _generated(expr, tuple(parameters), equation)
     if degree < 1:
         return Plan(None, "marching (F does not depend on x, y, z)")
@@ -114,6 +117,45 @@ def compile_polynomial(expr, parameters: tuple[str, ...], equation: str = "") ->
     degree, monomials, source, operations = _generated(expr, tuple(parameters), equation)
     module = cache.load_generated(source, "poly")
     return PolynomialSurface(degree, monomials, module.along_ray, source, operations)
+
+
+@functools.lru_cache(maxsize=64)
+def compile_table(expr, equation: str = "") -> PolynomialSurface:
+    """A long polynomial with numeric coefficients: `along_ray` reads its monomials from p, the surface kernel's table.
+
+    Generated per equation, its code would be too long to compile in time
+    (MAX_OPERATIONS); read from the table it is one kernel for all of them.
+    """
+    from fsurf.kernels import monomials
+
+    terms = surface.numeric_terms(expr)
+    degree = max(sum(e) for e, _ in terms)
+    groups = {e[:2]: max(e[2], 0) for e, _ in terms}
+    # per ray: z(s)^k summed per x^i y^j, the products x(s)^i y(s)^j, and their products into c
+    operations = sum(2 * (e[2] + 1) for e, _ in terms) + sum(
+        2 * (i + 1) * (j + 1) + 2 * (i + j + 1) * (k + 1) for (i, j), k in groups.items()
+    )
+    source = "\n".join(
+        [
+            "# fsurf polynomial kernel: generated, do not edit.",
+            *surface.comment("equation", equation or sympy.sstr(expr)),
+            "# F(x, y, z): a polynomial, read from p[int(p[0])] as a table of monomials",
+            f"# evaluator:  fsurf.kernels.monomials {monomials.SOURCE_HASH}",
+            f"# kernel format {surface.KERNEL_FORMAT}",
+            "from numba import njit",
+            "",
+            "from fsurf.kernels.monomials import along_eval",
+            "",
+            "",
+            f'@njit("{ALONG_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
+            "def along_ray(bx, by, bz, dx, dy, dz, p, c):",
+            '    """c[k] = the coefficient of s^k in F(b + s d), from the table; returns the sum of |terms|."""',
+            "    return along_eval(p, int(p[0]), bx, by, bz, dx, dy, dz, c)",
+            "",
+        ]
+    )
+    module = cache.load_generated(source, "poly")
+    return PolynomialSurface(degree, len(terms), module.along_ray, source, operations)
 
 
 def generate_source(

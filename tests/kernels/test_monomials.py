@@ -114,3 +114,61 @@ def test_a_long_polynomial_renders_and_its_gradient_is_fast():
     r = fsurf.render(polynomial(250), width=32, height=32, bounds=(-1.5, 1.5))
     assert r.kernel.tables and np.isfinite(r.rgba).all()
     assert "monomials" in r.stats["solver"]
+
+
+def test_the_tables_along_ray_matches_the_generated_one():
+    """The polynomial solver's coefficients read from the table agree with the code generated for the same F."""
+    from fsurf.kernels import polynomial as poly
+
+    equation = parse(polynomial(40, degree=6, seed=3))[0][0]
+    terms = surface.monomials(equation.expr)
+    table = poly.compile_table(equation.expr, equation.text)
+    generated = cache.load_generated(poly.generate_source(equation.expr, terms, (), equation.text)[0], "poly")
+    p = surface.compile_surface(equation.expr, (), equation.text).parameter_array({})
+    assert table.degree == 6 and table.monomials == len(terms)
+    for ray in np.random.default_rng(4).uniform(-1.5, 1.5, (6, 6)):
+        a, b = np.empty(7), np.empty(7)
+        size_a, size_b = table.along_ray(*ray, p, a), generated.along_ray(*ray, p, b)
+        assert size_a == pytest.approx(size_b, rel=1e-12)
+        assert np.allclose(a, b, rtol=0, atol=1e-13 * size_b)
+
+
+def test_the_table_path_draws_the_image_the_generated_code_draws(monkeypatch):
+    """Same F, rendered from its table and from generated code (the table path switched off): the same surface."""
+    text = polynomial(40, degree=6, seed=5)
+    kwargs = dict(width=24, height=24, bounds=(-1.5, 1.5))
+    table = fsurf.render(text, **kwargs)
+    from fsurf.kernels import polynomial as poly
+
+    monkeypatch.setattr(surface, "LONG_POLYNOMIAL_TERMS", 10**9)
+    for remembered in (surface._generated, poly._generated, poly.compile_polynomial):
+        remembered.cache_clear()
+    generated = fsurf.render(text, **kwargs)
+    for remembered in (surface._generated, poly._generated, poly.compile_polynomial):
+        remembered.cache_clear()  # nothing generated without the table stays for the tests after this one
+    assert table.kernel.tables and not generated.kernel.tables
+    assert "table" in table.stats["solver"] and "table" not in generated.stats["solver"]
+    assert table.hit.sum() > 50 and (table.hit == generated.hit).all()
+    scale = np.linalg.norm(table.origins[0, 0])  # the eye's distance: the depths' scale
+    hit = table.hit
+    assert np.abs(table.depth[hit] - generated.depth[hit]).max() < 1e-6 * scale
+    assert np.abs(table.normal[hit] - generated.normal[hit]).max() < 1e-6
+
+
+def test_the_interval_table_holds_the_exact_value_on_a_point_box():
+    """A box of one point: the bounds hold F's exact value (exact coefficients, exact point): rounding is outward."""
+    equation = parse(polynomial(60, degree=12, seed=8).replace(" = 1", " + 0.1 x y = 1"))[0][0]
+    kernel = interval.compile_interval(equation.expr, (), equation.text)
+    p = surface.compile_surface(equation.expr, (), equation.text).parameter_array({})
+    gen = np.random.default_rng(9)
+    for point in gen.uniform(-1.3, 1.3, (12, 3)):
+        bounds = kernel(*(v for v in point for _ in (0, 1)), p)
+        pairs = zip(bounds[::2], bounds[1::2], strict=True)
+        for (lo, hi), value in zip(pairs, exact_values(equation.expr, point), strict=True):
+            assert lo <= value <= hi and hi - lo <= 1e-9 * (1 + abs(value))
+
+
+def exact_values(expr, point):
+    """F and ∇F at `point`, exactly (rationals), compared as rationals would round: returned as sympy Rationals."""
+    values = dict(zip(COORDINATES, (sympy.Rational(float(v)) for v in point), strict=True))
+    return [e.xreplace(values) for e in (expr, *(sympy.diff(expr, c) for c in COORDINATES))]
