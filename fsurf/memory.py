@@ -21,5 +21,7 @@ def free_memory() -> int | None:
 
 
 def gib(n: float) -> str:
-    """A byte count as '3.1 GiB' or '540 MiB'."""
-    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"
+    """A byte count as '3.1 GiB', '540 MiB' or '820 KiB'."""
+    if n >= 2**30:
+        return f"{n / 2**30:.1f} GiB"
+    return f"{n / 2**20:.0f} MiB" if n >= 2**20 else f"{n / 2**10:.0f} KiB"

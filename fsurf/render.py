@@ -167,6 +167,52 @@ def render(
     return render_scene(scene, progress=progress, parse_s=time.perf_counter() - start)
 
 
+# --- will the frame fit? -----------------------------------------------------------
+
+# Peak memory a pixel of one render takes: rays, hits, gradients, shading and the file's pixels.
+# Measured (bench/inputs.py): 153 B a pixel marched and shaded, 200-222 B with the image written;
+# 259 B with aa 3 (adaptive); EXR adds Z, N and P. The estimates round up.
+FRAME_BYTES_PER_PIXEL = 240
+SUPERSAMPLED_BYTES_PER_PIXEL = 340
+EXR_BYTES_PER_PIXEL = 80  # on top: position (3 doubles) and the float channels
+SAFE_SHARE = 0.6  # of the memory free: the rest is the system's, other programs' and numba's
+
+
+def frame_bytes(pixels: int, aa: int = 1, exr: bool = False) -> int:
+    """About the peak memory a render of `pixels` pixels takes, the image written included."""
+    per_pixel = SUPERSAMPLED_BYTES_PER_PIXEL if aa > 1 else FRAME_BYTES_PER_PIXEL
+    return int(pixels * (per_pixel + (EXR_BYTES_PER_PIXEL if exr else 0)))
+
+
+def frame_budget() -> int | None:
+    """Bytes a frame may take: SAFE_SHARE of the memory free, None where the system does not say."""
+    from fsurf import memory
+
+    free = memory.free_memory()
+    return None if free is None else int(SAFE_SHARE * free)
+
+
+def frame_fits(width: int, height: int, aa: int = 1, exr: bool = False) -> bool:
+    budget = frame_budget()
+    return budget is None or frame_bytes(width * height, aa, exr) <= budget
+
+
+def check_frame(width: int, height: int, aa: int = 1, exr: bool = False) -> None:
+    """Refuse, before allocating anything, a frame that would not fit in memory; say what would."""
+    from fsurf import memory
+
+    budget = frame_budget()
+    need = frame_bytes(width * height, aa, exr)
+    if budget is None or need <= budget:
+        return
+    scale = (budget / need) ** 0.5
+    fits = f"{max(1, int(width * scale))}x{max(1, int(height * scale))}"
+    raise FsurfError(
+        f"a {width}x{height} frame needs about {memory.gib(need)} and {memory.gib(memory.free_memory())} is free: "
+        f"at most about {fits} fits at once; render it in tiles (fsurf render --tiles 1024)"
+    )
+
+
 def render_scene(
     scene: Scene, progress: Callable[[float], None] | None = None, parse_s: float = 0.0, window=None
 ) -> Render:
@@ -183,6 +229,9 @@ def render_scene(
         if not (0 <= x0 < x1 <= scene.width and 0 <= y0 < y1 <= scene.height):
             raise FsurfError(f"the window {window} is not inside the {scene.width}x{scene.height} image")
         window = (x0, y0, x1, y1)
+        check_frame(x1 - x0, y1 - y0, scene.aa)
+    else:
+        check_frame(scene.width, scene.height, scene.aa)
     t0 = time.perf_counter()
     given = scene
     scene, kernel, marcher, marcher_s = compiled(scene)  # `view fit` placed the camera of the scene it returns

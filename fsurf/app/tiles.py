@@ -27,6 +27,50 @@ from fsurf.errors import FsurfError
 from fsurf.scene import scene_from_text
 
 MIN_TILE = 16
+AUTO_TILES = (1024, 512, 256, 128, 64, 32, MIN_TILE)  # tried in turn when a frame does not fit at once
+BAND_BYTES_PER_PIXEL = {"openexr": 48}  # a finished band's file pixels (EXR: 11 float32 channels)
+DISPLAY_BAND_BYTES_PER_PIXEL = 8  # PNG, JPEG, TIFF: 4 channels of up to 16 bits
+ENCODED_BYTES_PER_PIXEL = 8  # PNG and JPEG are encoded in memory whole (at most the raw pixels)
+
+
+def tiled_bytes(width: int, height: int, tile: int, aa: int, fmt: str, workers: int) -> int:
+    """About the peak memory of a tiled render: two bands waiting, the tiles in flight, an encoded file."""
+    from fsurf.render import frame_bytes
+
+    band = 2 * tile * width * BAND_BYTES_PER_PIXEL.get(fmt, DISPLAY_BAND_BYTES_PER_PIXEL)
+    flight = workers * frame_bytes((tile + 4) ** 2, aa, fmt == "openexr")  # each tile marches an apron
+    encoded = 0 if fmt in ("openexr", "tiff") else width * height * ENCODED_BYTES_PER_PIXEL
+    return band + flight + encoded
+
+
+def auto_tile(width: int, height: int, aa: int, fmt: str, workers: int | None = None) -> int | None:
+    """The largest tile edge whose tiled render fits the memory a frame may take; None when none does."""
+    from fsurf.render import frame_budget
+
+    budget = frame_budget()
+    n = workers or os.cpu_count() or 1
+    for tile in AUTO_TILES:
+        if budget is None or tiled_bytes(width, height, tile, aa, fmt, n) <= budget:
+            return tile
+    return None
+
+
+def check_tiled(width: int, height: int, tile: int, aa: int, fmt: str, workers: int | None = None) -> None:
+    """Refuse, before rendering, a tiled render whose bands would not fit; say what would."""
+    from fsurf import memory
+    from fsurf.render import frame_budget
+
+    budget = frame_budget()
+    n = workers or os.cpu_count() or 1
+    need = tiled_bytes(width, height, tile, aa, fmt, n)
+    if budget is None or need <= budget:
+        return
+    better = auto_tile(width, height, aa, fmt, workers)
+    hint = f"tiles of {better} would (--tiles {better})" if better else "a smaller image would"
+    raise FsurfError(
+        f"a {width}x{height} image in tiles of {tile} needs about {memory.gib(need)} and "
+        f"{memory.gib(memory.free_memory())} is free: {hint}"
+    )
 
 
 def windows(width: int, height: int, tile: int) -> list[tuple[int, int, int, int]]:
@@ -59,6 +103,7 @@ def render_tiled(
     scene = scene_from_text(text, source=source)
     scene.check()
     width, height = scene.width, scene.height
+    check_tiled(width, height, tile, scene.aa, fmt, 1 if scheduler else workers)
     tasks = [batch.Task(text, source, window=w, aovs=fmt == "openexr") for w in windows(width, height, tile)]
     start = time.perf_counter()
     results = batch.run(tasks, workers=workers, scheduler=scheduler, progress=progress)

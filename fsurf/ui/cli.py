@@ -465,6 +465,8 @@ def _render(args) -> int:
         raise FsurfError("say where to write the image with -o FILE (e.g. -o out.png)")
     scene.check()  # every option, and then the output, before any work: a .bmp fails now, not after the render
     check_output(args.output)
+    if args.tiles is None and args.scheduler is None:
+        args.tiles = _automatic_tiles(scene, args.output, args.workers)
     if args.tiles is not None:
         return _render_tiled(args)
     if args.workers is not None or args.scheduler is not None:
@@ -485,6 +487,25 @@ def _print_view(result, out=sys.stdout) -> None:
 
         legend = heat_legend(result.stats["evals_per_ray_max"])
         print(f"evals view: point evaluations per pixel: {legend}; not marched: background", file=out)
+
+
+def _automatic_tiles(scene, output: str, workers: int | None) -> int | None:
+    """A tile edge when the frame would not fit in memory at once (said on stderr), else None."""
+    from fsurf import image, memory
+    from fsurf.app import tiles
+    from fsurf.memory import gib
+    from fsurf.render import frame_budget, frame_bytes
+
+    exr = image.format_of(output) == "openexr"
+    budget, need = frame_budget(), frame_bytes(scene.width * scene.height, scene.aa, exr)
+    if budget is None or need <= budget:
+        return None
+    size, free = f"{scene.width}x{scene.height}", gib(memory.free_memory())
+    tile = tiles.auto_tile(scene.width, scene.height, scene.aa, image.format_of(output), workers)
+    if tile is None:
+        raise FsurfError(f"a {size} image needs about {gib(need)} and {free} is free; in tiles it does not fit either")
+    print(f"a {size} frame needs about {gib(need)} and {free} is free: rendering in tiles of {tile}", file=sys.stderr)
+    return tile
 
 
 def _render_tiled(args) -> int:
