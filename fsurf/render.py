@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -233,9 +234,11 @@ def render_scene(
     else:
         check_frame(scene.width, scene.height, scene.aa)
     t0 = time.perf_counter()
+    prepared_before = _prepare_clock()
     given = scene
     scene, kernel, marcher, marcher_s = compiled(scene)  # `view fit` placed the camera of the scene it returns
-    compile_s = time.perf_counter() - t0
+    prepare_s = _prepare_clock() - prepared_before  # fourier() data: its own line, not compile time
+    compile_s = time.perf_counter() - t0 - prepare_s
 
     basis = scene.camera.basis()
     w, h = scene.width, scene.height
@@ -313,13 +316,14 @@ def render_scene(
         "supersampled_fraction": share if len(passes) > 1 else 0.0,  # pixels given more than their centre ray
         "hit_fraction": float(hit.mean()),
         "parse_s": parse_s,
+        "prepare_s": prepare_s,
         "compile_s": compile_s,
         "kernel_compile_s": kernel.compile_s if not kernel.cached else 0.0,
         "kernel_cached": kernel.cached,
         "marcher_load_s": marcher_s,  # the first render in a process loads (or, once per machine, compiles) it
         "march_s": march_s,
         "shade_s": shade_s,
-        "total_s": parse_s + compile_s + march_s + shade_s,
+        "total_s": parse_s + prepare_s + compile_s + march_s + shade_s,
         "method": scene.method,
         "aa": scene.aa,
     }
@@ -341,6 +345,12 @@ def render_scene(
     if given.fit:
         stats["fitted_camera"] = scene.camera.describe()
     return Render(depth, normal, rgba, origins, dirs, stats, given, kernel, evals=per_ray, camera=scene.camera)
+
+
+def _prepare_clock() -> float:
+    """Seconds this process has spent preparing fourier() data (0 when it has none)."""
+    series = sys.modules.get("fsurf.fourier.series")
+    return series.prepare_seconds if series is not None else 0.0
 
 
 def compiled(scene: Scene):

@@ -36,6 +36,9 @@ from __future__ import annotations
 import functools
 import math
 import os
+import sys
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -70,10 +73,25 @@ DIRECT_MAX_TERMS = 9**3  # series this small are summed exactly by default
 # 2× above (130 MiB at 128³, where 3× would take 430 MiB).
 DEFAULT_UPSAMPLES = (4, 3, 2)
 SPLINE_NODES = 2**23
+# Data so large that even a 2× grid would pass SPLINE_MAX_NODES (256 MiB; above 203 samples an axis)
+# is splined at its own resolution (1×): its samples are already fine, and the grid stays the size of the
+# file, so preparing it takes a small multiple of the file's memory (a 296³ float64 file: 207 MB → 212 MB).
+SPLINE_MAX_NODES = 2**25
 MAX_UPSAMPLE = 16
 MAX_TERMS = 10**8
-PREPARE_BYTES_PER_NODE = 56  # spline grid passes: complex padded spectrum + real output + result
-PREPARE_BYTES_PER_TERM = 80  # full spectrum, centred copy, frequencies for truncation
+SLAB_BYTES = 2**25  # the spline passes transform the grid a slab of about this many input bytes at a time
+SLAB_COPIES = 8  # temporaries per slab: the mirrored slab, its spectrum and the padded one (complex), the result
+# choosing `terms=` by size needs every coefficient: measured 23.5 GB for a 296³ file's 590³ terms (115 B each)
+PREPARE_BYTES_PER_TERM = 120
+LARGE_PREPARE = 2**24  # nodes or terms from which preparing takes seconds: a note says so while it runs
+
+
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+announce: Callable[[str], None] | None = _to_stderr  # where the note about a long preparation goes (None: nowhere)
+prepare_seconds = 0.0  # time spent preparing data in this process, so far: renders report their share of it
 
 
 # ---- the series -----------------------------------------------------------------------
@@ -206,6 +224,15 @@ def _prepare(spec: FourierSpec, data: Data, periodic: bool) -> Prepared:
 
 @functools.lru_cache(maxsize=8)
 def _prepare_cached(file, mtime_ns, size, periodic, terms, select, eval_mode, upsample, damping, data, text):
+    global prepare_seconds
+    start = time.perf_counter()
+    try:
+        return _prepare_now(periodic, terms, select, eval_mode, upsample, damping, data, text)
+    finally:
+        prepare_seconds += time.perf_counter() - start
+
+
+def _prepare_now(periodic, terms, select, eval_mode, upsample, damping, data, text):
     values = data.values
     samples = tuple(int(n) for n in values.shape)
     m = periods(samples, periodic)
@@ -216,8 +243,16 @@ def _prepare_cached(file, mtime_ns, size, periodic, terms, select, eval_mode, up
     damp = damping == "lanczos"
     free = free_memory()
     if eval_mode == "direct" or terms is not None:
-        _check_memory(series * PREPARE_BYTES_PER_TERM, free, text)
-        ks, c = centred_coefficients(values, periodic)
+        lowest = terms is not None and select == "lowest" and eval_mode == "direct"
+        cube = _lowest_cube(m, terms) if lowest else None
+        if cube is None:
+            need = series * PREPARE_BYTES_PER_TERM
+            shape = " × ".join(map(str, m))
+            _check_memory(need, free, text, f"to weigh all {series:,} terms of its series ({shape})")
+            _note(series, f"preparing {text}: weighing {series:,} terms")
+            ks, c = centred_coefficients(values, periodic)
+        else:
+            ks, c = lowest_coefficients(values, periodic, cube)  # only the frequencies that can be kept
         mask = None
         if terms is not None:
             mask = truncate(ks, c, m, periodic, terms, select or "largest")
@@ -230,30 +265,85 @@ def _prepare_cached(file, mtime_ns, size, periodic, terms, select, eval_mode, up
         damp = False
     s = upsample or default_upsample(samples, periodic)
     q = tuple(s * (n if periodic else n - 1) for n in samples)
-    _check_memory(math.prod(n + 3 for n in q) * PREPARE_BYTES_PER_NODE, free, text)
+    nodes = math.prod(n + 3 for n in q)
+    grid_text = " × ".join(str(n + 3) for n in q)
+    _check_memory(spline_bytes(samples, q), free, text, f"for its {s}× spline grid of {grid_text} nodes")
+    _note(nodes, f"preparing {text}: a {s}× spline grid of {grid_text} nodes")
     grid = values
     for axis in range(3):
-        grid = _spline_axis(grid, axis, periodic, s, damp)
-    grid = np.ascontiguousarray(grid)
-    slope = tuple(float(np.abs(np.diff(grid, axis=a)).max()) for a in range(3))
+        grid = _spline_axis_slabs(grid, axis, periodic, s, damp)
+    slope = tuple(_largest_step(grid, a) for a in range(3))
     n_terms = int(np.count_nonzero(mask)) if terms is not None else math.prod(len(frequencies(k)) for k in m)
     return Prepared(SPLINE, periodic, samples, grid.shape, tuple(map(float, q)), 0, grid.ravel(), n_terms, s, slope)
 
 
 def default_upsample(samples, periodic: bool) -> int:
-    """The finest refinement in DEFAULT_UPSAMPLES whose spline grid has at most SPLINE_NODES nodes."""
+    """The finest refinement in DEFAULT_UPSAMPLES whose spline grid has at most SPLINE_NODES nodes.
+
+    When none has, 2× up to SPLINE_MAX_NODES nodes, and 1× beyond (data that fine).
+    """
+
+    def nodes(s):
+        return math.prod(s * (n if periodic else n - 1) + 3 for n in samples)
+
     for s in DEFAULT_UPSAMPLES:
-        if math.prod(s * (n if periodic else n - 1) + 3 for n in samples) <= SPLINE_NODES:
+        if nodes(s) <= SPLINE_NODES:
             return s
-    return DEFAULT_UPSAMPLES[-1]
+    return DEFAULT_UPSAMPLES[-1] if nodes(DEFAULT_UPSAMPLES[-1]) <= SPLINE_MAX_NODES else 1
 
 
-def _check_memory(need: int, free: int | None, text: str) -> None:
+def spline_bytes(samples, q) -> int:
+    """Peak memory of the spline passes: the data, a pass's input and output grids, a slab's temporaries.
+
+    The grid a pass makes is at most the final one (each pass only refines), and the
+    kernel's array `p` later holds one more copy of it.
+    """
+    final = 8 * math.prod(n + 3 for n in q)
+    return 8 * math.prod(samples) + 3 * final + SLAB_COPIES * SLAB_BYTES
+
+
+def _check_memory(need: int, free: int | None, text: str, what: str = "") -> None:
     if free is not None and need > free:
         raise FsurfError(
-            f"{text} needs about {gib(need)} of memory to prepare, and {gib(free)} is free: "
-            "use a lower upsample= or fewer terms="
+            f"{text} needs about {gib(need)} of memory {what or 'to prepare'}, and {gib(free)} is free: "
+            "use a lower upsample= or fewer terms= (select=lowest needs only those)"
         )
+
+
+def _note(size: int, line: str) -> None:
+    if size >= LARGE_PREPARE and announce is not None:
+        announce(line + " (once per file and options, kept in memory)")
+
+
+def _lowest_cube(m, terms: int) -> int | None:
+    """K such that the frequencies −K … K on every axis hold the `terms` lowest; None when that is not small."""
+    k = max(0, math.ceil((round(terms ** (1 / 3), 9) - 1) / 2))
+    while (2 * k + 1) ** 3 < terms:
+        k += 1
+    if any(2 * k + 1 >= n for n in m):  # near the Nyquist frequency: the full series is small anyway
+        return None
+    return k
+
+
+def lowest_coefficients(values: np.ndarray, periodic: bool, cube: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """`centred_coefficients` for the frequencies −cube … cube alone: one small matrix product per axis.
+
+    No spectrum of the whole data, so `terms=125, select=lowest` of a 296³ file
+    takes a few MB, not the 23 GB of weighing every term.
+    """
+    ks = frequencies(2 * cube + 1)
+    c = np.asarray(values, dtype=np.float64)
+    for axis in range(3):
+        n = c.shape[axis]
+        period = n if periodic else 2 * (n - 1)
+        idx = np.arange(n)
+        if periodic:
+            matrix = np.exp(-2j * np.pi * np.outer(ks, idx) / period) / period
+        else:  # the even extension, folded: the ends once, the inner samples twice
+            weights = np.where((idx == 0) | (idx == n - 1), 1.0, 2.0)
+            matrix = np.cos(2 * np.pi * np.outer(ks, idx) / period) * weights / period
+        c = np.moveaxis(np.tensordot(matrix, c, axes=([1], [axis])), 0, axis)
+    return [ks] * 3, np.asarray(c, dtype=np.complex128)
 
 
 def _direct(ks, c, mask, periodic, samples) -> Prepared:
@@ -294,6 +384,32 @@ def _samples_of(ks, c, m, periodic, samples) -> np.ndarray:
     np.add.at(spectrum, index, c)  # the halves of a split Nyquist pair land together
     values = np.fft.ifftn(spectrum).real * spectrum.size
     return np.ascontiguousarray(values[: samples[0], : samples[1], : samples[2]])
+
+
+def _spline_axis_slabs(g: np.ndarray, axis: int, periodic: bool, s: int, damp: bool) -> np.ndarray:
+    """`_spline_axis` a slab at a time (across another axis), into one output: temporaries stay small."""
+    across = max((a for a in range(3) if a != axis), key=lambda a: g.shape[a])
+    n = g.shape[axis]
+    q = s * (n if periodic else n - 1)
+    shape = list(g.shape)
+    shape[axis] = q + 3
+    out = np.empty(shape)
+    width = max(1, int(SLAB_BYTES // max(1, g.nbytes // g.shape[across])))
+    for start in range(0, g.shape[across], width):
+        part = (slice(None),) * across + (slice(start, start + width),)
+        out[part] = _spline_axis(g[part], axis, periodic, s, damp)
+    return out
+
+
+def _largest_step(grid: np.ndarray, axis: int) -> float:
+    """max |Δ| between neighbouring nodes along `axis`, a slab at a time."""
+    across = (axis + 1) % 3
+    width = max(1, int(SLAB_BYTES // max(1, grid.nbytes // grid.shape[across])))
+    largest = 0.0
+    for start in range(0, grid.shape[across], width):
+        part = grid[(slice(None),) * across + (slice(start, start + width),)]
+        largest = max(largest, float(np.abs(np.diff(part, axis=axis)).max()))
+    return largest
 
 
 def _spline_axis(g: np.ndarray, axis: int, periodic: bool, s: int, damp: bool) -> np.ndarray:

@@ -419,7 +419,9 @@ def _print_stats(stats: dict, out=sys.stdout) -> None:
         f"rays {stats['rays']}, hits {100 * stats['hit_fraction']:.1f}%, method {stats['method']}\n"
         f"evaluations per ray: mean {stats['evals_per_ray_mean']:.2f}, max {stats['evals_per_ray_max']}, "
         f"mean over rays in the box {stats['evals_per_box_ray_mean']:.2f}\n"
-        f"time: parse {stats['parse_s']:.3f} s, compile {stats['compile_s']:.3f} s ({cached}), "
+        f"time: parse {stats['parse_s']:.3f} s, "
+        + (f"prepare data {stats['prepare_s']:.3f} s, " if stats.get("prepare_s", 0.0) >= 0.0005 else "")
+        + f"compile {stats['compile_s']:.3f} s ({cached}), "
         f"march {stats['march_s']:.3f} s, shade {stats['shade_s']:.3f} s, total {stats['total_s']:.3f} s",
         file=out,
     )
