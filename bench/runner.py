@@ -25,6 +25,7 @@ MODULES = {
     "scaling": "bench.scaling",
     "skip": "bench.skipping",
     "stress": "bench.stress",  # not in a default run: `--stress`
+    "inputs": "bench.inputs",  # not in a default run (minutes, gigabytes): `--parts inputs`
 }
 HERE = Path(__file__).resolve().parent
 
@@ -114,6 +115,7 @@ def write_markdown(results: dict, path: Path, plot: Path | None, quick: bool, se
         "scaling": "## 5. Scaling",
         "skip": "## 6. Skipping work a scene does not need",
         "stress": "## Stress cases",
+        "inputs": "## 7. Big inputs",
     }
     for name, tables in results.items():
         lines += [titles[name], ""]

@@ -469,6 +469,8 @@ def _render(args) -> int:
     check_output(args.output)
     if args.tiles is None and args.scheduler is None:
         args.tiles = _automatic_tiles(scene, args.output, args.workers)
+        if args.tiles is not None and args.workers is None:
+            args.workers = 1  # in this process: worker processes would each hold their own copy of fsurf
     if args.tiles is not None:
         return _render_tiled(args)
     if args.workers is not None or args.scheduler is not None:
@@ -503,7 +505,7 @@ def _automatic_tiles(scene, output: str, workers: int | None) -> int | None:
     if budget is None or need <= budget:
         return None
     size, free = f"{scene.width}x{scene.height}", gib(memory.free_memory())
-    tile = tiles.auto_tile(scene.width, scene.height, scene.aa, image.format_of(output), workers)
+    tile = tiles.auto_tile(scene.width, scene.height, scene.aa, image.format_of(output), workers or 1)
     if tile is None:
         raise FsurfError(f"a {size} image needs about {gib(need)} and {free} is free; in tiles it does not fit either")
     print(f"a {size} frame needs about {gib(need)} and {free} is free: rendering in tiles of {tile}", file=sys.stderr)

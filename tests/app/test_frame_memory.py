@@ -46,7 +46,7 @@ def test_a_frame_that_does_not_fit_is_refused_before_any_work_with_what_would(mo
 def test_the_cli_tiles_a_frame_that_does_not_fit_on_its_own(monkeypatch, tmp_path, capsys):
     free(monkeypatch, 2**20)  # 600 KiB for a frame: 70x50 needs 820 KiB; in 32-pixel tiles it fits
     out = tmp_path / "tiled.png"
-    assert cli.main(["render", SCENE, *VIEW, "--workers", "1", "-o", str(out)]) == 0
+    assert cli.main(["render", SCENE, *VIEW, "-o", str(out)]) == 0  # in this process
     assert "70x50 frame needs about 820 KiB and 1 MiB is free: rendering in tiles of 32" in capsys.readouterr().err
     monkeypatch.undo()
     whole = tmp_path / "whole.png"
