@@ -44,7 +44,7 @@ FOURIER, QUICK_FOURIER = (32, 64, 128, 200, 296), (16, 32)
 CHILD = r"""
 import json, os, sys, time
 start = time.perf_counter()
-job = json.loads(sys.argv[1])
+job = json.loads(sys.stdin.read())
 
 
 def status_mb(key):
@@ -69,7 +69,8 @@ if job["kind"] == "terms":
     from fsurf.kernels import surface
     from fsurf.lang.parse import parse
     from fsurf.render import render
-    t = time.perf_counter(); equation = parse(job["text"])[0][-1]; out["parse_s"] = time.perf_counter() - t
+    c, t = time.process_time(), time.perf_counter(); equation = parse(job["text"])[0][-1]
+    out["parse_s"], out["parse_cpu_s"] = time.perf_counter() - t, time.process_time() - c
     t = time.perf_counter(); source = surface._generated(equation.expr, equation.parameters, equation.text)[0]
     out["generate_s"] = time.perf_counter() - t
     out["source_lines"] = source.count("\n")
@@ -83,8 +84,10 @@ if job["kind"] == "terms":
     out["process_s"] = time.perf_counter() - start
 elif job["kind"] == "first":  # a new process to its first image, as `fsurf render` does it
     from fsurf.render import render
+    c = time.process_time()
     r = render(job["text"], width=job["px"], height=job["px"], bounds=job["bounds"])
     out = {k: v for k, v in r.stats.items() if isinstance(v, (int, float, str))}
+    out["cpu_s"] = time.process_time() - c  # every thread's: on an idle 2-core machine, wall is about half of it
     out["process_s"] = time.perf_counter() - start
 elif job["kind"] == "image":
     import io, contextlib
@@ -116,7 +119,8 @@ print(json.dumps(out))
 def child(job: dict, env: dict | None = None, timeout: float = 1800) -> dict:
     start = time.perf_counter()
     done = subprocess.run(
-        [sys.executable, "-c", CHILD, json.dumps(job)],
+        [sys.executable, "-c", CHILD],
+        input=json.dumps(job),  # not an argument: 10,000 monomials are longer than one may be
         capture_output=True,
         text=True,
         env={**os.environ, **(env or {})},
@@ -183,7 +187,8 @@ def terms_tables(quick: bool, log) -> list[Table]:
             r = child({"kind": "first", "text": text, "px": size, "bounds": [-1.5, 1.5]}, env)
             first.append({"terms": terms, "goal": goal, "px": f"{size}²", **r})
             log(f"  inputs: {terms} pasted terms, first image done")
-    fits = {key: slope([r["n"] for r in rows], [r[key] for r in rows]) for key in ("parse_s", "generate_s", "render_s")}
+    keys = ("parse_s", "parse_cpu_s", "generate_s", "render_s")
+    fits = {key: slope([r["n"] for r in rows[1:]], [r[key] for r in rows[1:]]) for key in keys}
     scaling = Table(
         "Long polynomials: time against the number of monomials",
         [
@@ -191,6 +196,7 @@ def terms_tables(quick: bool, log) -> list[Table]:
             Column("degree", "degree", "d"),
             Column("chars", "characters", ","),
             Column("parse_s", "parse s", ".3f"),
+            Column("parse_cpu_s", "parse CPU s", ".3f"),
             Column("generate_s", "generate s", ".3f"),
             Column("source_lines", "kernel lines", "d"),
             Column("load_s", "compile/load s", ".3f"),
@@ -200,8 +206,9 @@ def terms_tables(quick: bool, log) -> list[Table]:
         ],
         rows,
         [
-            f"Fitted exponents (log-log least squares over n): parse {fits['parse_s']:.2f}, "
-            f"generation {fits['generate_s']:.2f}, first image {fits['render_s']:.2f}. "
+            f"Fitted exponents (log-log least squares over n = 100 … 10,000; 10 is start-up): parse "
+            f"{fits['parse_s']:.2f} (CPU {fits['parse_cpu_s']:.2f}), generation {fits['generate_s']:.2f}, first image "
+            f"{fits['render_s']:.2f}. "
             "Each n in a new process with a warm cache (a long numeric polynomial's kernel is the same for all of "
             "them: loaded, not compiled; 10 monomials is below the table's threshold and is generated code); "
             f"the cache was warmed by a 300-monomial polynomial first, which took {cold['load_s']:.1f} s to compile "
@@ -218,12 +225,16 @@ def terms_tables(quick: bool, log) -> list[Table]:
             Column("compile_s", "compile s", ".3f"),
             Column("march_s", "march s", ".2f"),
             Column("total_s", "render s", ".2f"),
+            Column("cpu_s", "render CPU s", ".2f"),
             Column("process_s", "process s", ".2f"),
             Column("goal", "goal s", ".0f"),
             Column("solver", "solver"),
         ],
         first,
-        ["The issue's goal is the first image; 'process s' adds interpreter start-up and imports."],
+        [
+            "The issue's goal is the first image; 'process s' adds interpreter start-up and imports. 'render CPU s' "
+            "sums both cores' threads: on an idle 2-core machine the render's wall time would be about half of it."
+        ],
     )
     return [scaling, pasted]
 

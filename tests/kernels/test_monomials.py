@@ -172,3 +172,16 @@ def exact_values(expr, point):
     """F and ∇F at `point`, exactly (rationals), compared as rationals would round: returned as sympy Rationals."""
     values = dict(zip(COORDINATES, (sympy.Rational(float(v)) for v in point), strict=True))
     return [e.xreplace(values) for e in (expr, *(sympy.diff(expr, c) for c in COORDINATES))]
+
+
+def test_the_polynomial_solver_still_applies_where_it_did():
+    """A long polynomial with a parameter keeps its generated along_ray; a numeric one reads the table; both solve."""
+    from fsurf.kernels import polynomial as poly
+
+    text = polynomial(40, degree=6, seed=3)
+    for source, parameters in ((text, ()), ("a := 2; " + text.replace(" = 1", " + a x y = 1"), ("a",))):
+        equation = parse(source)[0][-1]
+        plan = poly.plan(equation.expr, parameters, equation.text, method="robust", enabled=True)
+        assert plan.surface is not None and plan.reason.startswith("polynomial (degree 6")
+        assert ("table" in plan.reason) == (not parameters)
+        assert ("along_eval" in plan.surface.source) == (not parameters)
