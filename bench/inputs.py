@@ -37,7 +37,7 @@ from bench.report import Column, Table
 TERMS, QUICK_TERMS = (10, 100, 1000, 10_000), (10, 100)
 TERMS_IMAGE = 128  # first-image size for the scaling table (10,000 monomials are marched, degree 38)
 PASTED = ((200, 3.0), (1000, 10.0))  # (terms, the goal in seconds) for a first 512² image
-IMAGES, QUICK_IMAGES = (1024, 2048, 4096, 8192), (256, 512)
+IMAGES, QUICK_IMAGES = (1024, 2048, 4096, 8192), (256, 512)  # 16384² tiled: about 15 minutes here, left out
 PRETEND_FREE = 2**30
 FOURIER, QUICK_FOURIER = (32, 64, 128, 200, 296), (16, 32)
 
@@ -257,7 +257,10 @@ def image_table(quick: bool, log) -> Table:
                 row.update(untiled_mb=r["peak_mb"] - r["rss_mb"], untiled_s=r["seconds"])
             else:
                 row["untiled_mb"] = None
-                row["untiled_note"] = f"not run: needs about {gib(frame_bytes(px * px))}, {gib(free_memory())} free"
+                row["untiled_note"] = (
+                    f"not run untiled: about {gib(frame_bytes(px * px))}, above 60% of the {gib(free_memory())} free, "
+                    "so fsurf tiles it on its own here too"
+                )
             r = child({"kind": "image", "argv": argv, "pretend_free": PRETEND_FREE})
             row.update(tiled_mb=r["peak_mb"] - r["rss_mb"], tiled_s=r["seconds"], tiled_note=r["message"] or "-")
             rows.append(row)
