@@ -39,6 +39,7 @@ COMPILED_MODULES = (
     "kernels/signatures.py",
     "kernels/inclusion.py",
     "kernels/vecmath.py",
+    "kernels/monomials.py",
     "fourier/evaluate.py",
     "march/rays.py",
     "march/robust.py",

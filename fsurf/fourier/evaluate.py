@@ -74,6 +74,9 @@ def _borrowed(typingctx, array):
     return array(array), codegen
 
 
+borrowed = _borrowed  # for compiled readers of `p` in other packages (fsurf.kernels.monomials)
+
+
 @_jit(inline="always")
 def _powers(table, start, n, k0, theta):
     """table[start + 2j : start + 2j + 2] = cos, sin of (k0 + j)θ for j < n: e^{ikθ} = (e^{iθ})^k."""

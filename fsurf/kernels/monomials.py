@@ -24,7 +24,7 @@ import numpy as np
 import sympy
 from numba import njit
 
-from fsurf.fourier.evaluate import _borrowed
+from fsurf.fourier.evaluate import borrowed
 from fsurf.kernels.inclusion import iadd, imul, ipow_int, point
 from fsurf.symbols import COORDINATES
 
@@ -89,7 +89,7 @@ def numeric_terms(expr: sympy.Expr) -> tuple | None:
 @_jit(inline="always")
 def polynomial_eval(p, off, x, y, z):
     """(F, ∂F/∂x, ∂F/∂y, ∂F/∂z) of the table at p[off:], inlined into the generated kernel."""
-    return _evaluate(_borrowed(p), off, x, y, z)  # borrowed: no reference counting of p per evaluation
+    return _evaluate(borrowed(p), off, x, y, z)  # borrowed: no reference counting of p per evaluation
 
 
 @_jit(inline="always")
@@ -174,7 +174,7 @@ def ipolynomial_eval(p, off, x, y, z):
     outward rounding); each coefficient is widened by an ulp, as it was
     rounded to a double from the exact one.
     """
-    return _ievaluate(_borrowed(p), off, x, y, z)
+    return _ievaluate(borrowed(p), off, x, y, z)
 
 
 @_jit(inline="always")
@@ -256,7 +256,7 @@ def along_eval(p, off, bx, by, bz, dx, dy, dz, c):
     x^i y^j, times x^i y^j), so the same rounding bound holds
     (PolynomialSurface.rounding), and a new polynomial compiles nothing.
     """
-    return _along(_borrowed(p), off, bx, by, bz, dx, dy, dz, c)
+    return _along(borrowed(p), off, bx, by, bz, dx, dy, dz, c)
 
 
 @_jit(inline="always")
