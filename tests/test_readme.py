@@ -152,10 +152,15 @@ def test_the_repl_session_runs(folder, monkeypatch):
     assert Path("torus.exr").exists()
 
 
-def test_the_python_example_runs(folder, monkeypatch):
-    (code,) = blocks("python")
+def test_the_python_examples_run(folder, monkeypatch):
+    """The ```python blocks, in order and in one namespace (as a reader types them), at test sizes."""
+    code = blocks("python")
+    assert len(code) >= 2  # render, then mesh
     monkeypatch.chdir(folder)
-    small_code = re.sub(r"\b(width|height)=\d+", r"\1=32", code)
-    assert small_code != code  # the example names its size, which is cut down here
-    exec(compile(small_code, "README.md", "exec"), {})
-    assert Path("eggcrate.exr").exists()
+    namespace: dict = {}
+    for block in code:
+        small_code = re.sub(r"\b(width|height)=\d+", r"\1=32", block)
+        small_code = re.sub(r"\bresolution=\d+", "resolution=16", small_code)
+        assert small_code != block  # each example names its size, which is cut down here
+        exec(compile(small_code, "README.md", "exec"), namespace)
+    assert Path("eggcrate.exr").exists() and Path("sphere.ply").exists()
