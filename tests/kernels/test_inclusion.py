@@ -241,6 +241,26 @@ def test_unary_results_contain_the_exact_range(name, a):
     assert contains(result, exact), (a, result, exact)
 
 
+# Arguments where this machine's libm (glibc) is off by more than one ulp (found by a scan against
+# mpmath): an inclusion that widened sinh, tanh, asinh or atanh by one ulp instead of LIBM_ULPS would
+# miss the exact value there. Random endpoints almost never land on such a point.
+LIBM_HARD_CASES = [
+    ("isinh", 0.46849900651206156),
+    ("itanh", 0.2513274460381423),
+    ("iasinh", 0.5172356889931836),
+    ("iatanh", -0.22221097662557954),
+    ("iacosh", 1.0885315038257732),
+]
+
+
+@pytest.mark.parametrize("name, x", LIBM_HARD_CASES)
+def test_libm_s_worst_cases_are_contained(name, x):
+    a = (x, x)
+    result = getattr(iv, name)(a)
+    exact = exact_unary(name, a)
+    assert contains(result, exact), (a, result, exact)
+
+
 @st.composite
 def about_a_turn(draw):
     """From the double just below a turning point π/2·j + 2π·k (k up to 1e18) to one a few ulps
