@@ -172,6 +172,18 @@ def test_ill_conditioned_rays_fall_back_to_marching():
     assert r.hit.any() and near.max() < 1e-6
 
 
+def test_a_fallen_back_ray_that_runs_out_of_steps_is_counted():
+    """The rays the polynomial hands to the marcher keep the marcher's exhausted flag: with
+    max_steps=5 their hits are lost, and each lost one is counted in exhausted_fraction."""
+    box = ((2.5, 3.5), (-1, 1), (-1, 1))
+    view = dict(width=16, height=16, bounds=box, eye=(3.2, 0.5, 6), look_at=(3, 0, 0))
+    roomy = fsurf.render("(x - 3)^10 = 1e-10", **view)
+    r = fsurf.render("(x - 3)^10 = 1e-10", **view, settings={"max_steps": 5})
+    assert r.stats["polynomial_fallback_rays"] > 0 and roomy.stats["exhausted_fraction"] == 0.0
+    lost = int((roomy.hit & ~r.hit).sum())
+    assert 0 < lost <= round(r.stats["exhausted_fraction"] * r.hit.size)
+
+
 def test_high_degree_falls_back_with_the_reason():
     r = fsurf.render("(x^2 + y^2 + z^2)^7 = 1", width=16, height=16, bounds=BOX, eye=(0, 0, 6))
     assert r.stats["solver"] == f"marching (degree 14 is above {polynomial.MAX_DEGREE})"
