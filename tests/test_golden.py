@@ -117,9 +117,11 @@ def exr_changes(new, golden, channels, size: float) -> dict[str, int]:
     return out
 
 
-def fail(name, message, new, golden):
+def fail(name, message, new, golden, pixels):
+    """Fail with `message`, beside a difference image of `pixels` (the new and the golden image's
+    pixels in the golden's channels: a new image may hold more, such as EXR's evals)."""
     diff = OUTPUT / f"{name}.diff.png"
-    image.write_difference(diff, new, golden)
+    image.write_difference(diff, *pixels)
     pytest.fail(f"{name}: {message}; see {new.relative_to(ROOT)} and {diff.relative_to(ROOT)}")
 
 
@@ -139,19 +141,20 @@ def test_golden_image(name, update_golden):
     # the golden's own channels, by name: a channel added since (EXR's evals, the marcher's work) is not compared
     got.pixels = got.pixels[..., [got.channels.index(c) for c in want.channels]]
     got.channels = list(want.channels)
+    pixels = (got.pixels, want.pixels)
     assert got.pixels.shape == want.pixels.shape
     holes = coverage_changes(got.pixels, want.pixels)
     if holes.any():
         fail(name, f"{holes.sum()} pixels hit or miss differently away from silhouettes, e.g. (row, column) "
-             f"{np.argwhere(holes)[:5].tolist()}", new, golden)  # fmt: skip
+             f"{np.argwhere(holes)[:5].tolist()}", new, golden, pixels)  # fmt: skip
     if g.ext == ".exr":
         changes = exr_changes(got.pixels, want.pixels, got.channels, size)
         if any(changes.values()):
-            fail(name, f"EXR channels differ where both images hit: {changes}", new, golden)
+            fail(name, f"EXR channels differ where both images hit: {changes}", new, golden, pixels)
     result = image.compare(got.pixels[..., :4], want.pixels[..., :4], failthresh=FAIL_THRESHOLD)
     if result.fail_fraction > g.allowed:
         fail(name, f"{100 * result.fail_fraction:.2f}% of pixels differ by more than {FAIL_THRESHOLD} "
-             f"(allowed {100 * g.allowed:.2f}%). {result.summary()}", new, golden)  # fmt: skip
+             f"(allowed {100 * g.allowed:.2f}%). {result.summary()}", new, golden, pixels)  # fmt: skip
 
 
 def test_golden_files_are_small():
