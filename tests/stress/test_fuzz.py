@@ -205,3 +205,15 @@ def test_generated_equations_hit_only_the_surface_and_skip_no_root(method, text)
     assert skipped.size == 0, f"{text}: a root before the reported hit on rays {skipped.tolist()[:5]}"
     if method == "certified":
         assert math.isfinite(r.stats["certified_fraction"])
+
+
+def test_the_root_beside_a_pole_that_fuzzing_found_is_not_stepped_over():
+    """1/y = (x² + y)² + y: the fuzz test found robust marching stepping over the root beside the pole
+    at y = 0 (two samples heading towards zero, the second further from it: now marched again in
+    eighth steps). No ray may skip a root there, pole or not; without the finer march 33 of these
+    1024 rays do."""
+    r = fsurf.render("1/y = (x^2 + y)^2 + y", **{**VIEW, "width": 32, "height": 32}, **METHODS["marched"])
+    tol = r.scene.march_settings().tol
+    F, _ = field_of(r)
+    assert r.hit.sum() > 400
+    assert skipped_roots(r, F, np.where(r.hit, r.depth - 2 * tol, -np.inf), 0.0).size == 0
