@@ -162,10 +162,12 @@ def first_crossings(F, o, d, t0, t1, step):
     return found, root
 
 
-def skipped_roots(r, F, before, beside_poles: float):
-    """Rays on which the dense reference finds a root before `before` (per ray); with `beside_poles`
-    > 0, not those whose root has a pole or a jump within that distance after it (where the robust
-    marcher may step over both: the README says so)."""
+def skipped_roots(r, F, before, finer_than: float):
+    """Rays on which the dense reference finds a root before `before` (per ray), not counting a root
+    in the same run of exact zeros as the hit (a tangency, where F rounds to 0 over more than tol);
+    with `finer_than` > 0, not those whose root has another sign change (a pole, a jump or a root)
+    within that distance after it: a feature finer than a step, which the robust marcher may step
+    over (the README says so)."""
     o, d = r.origins.reshape(-1, 3), r.directions.reshape(-1, 3)
     t0, t1, inside = clip_to_box(o, d, (BOX[0],) * 3, (BOX[1],) * 3)
     t1 = np.minimum(t1, before.reshape(-1))
@@ -173,12 +175,18 @@ def skipped_roots(r, F, before, beside_poles: float):
     step = DENSE * r.scene.size()
     found, root = first_crossings(F, o[rays], d[rays], t0[rays], t1[rays], step)
     rays, found = rays[root], found[root]
-    if beside_poles > 0 and rays.size:
-        # the next sign change after the root, within beside_poles: is it a pole or a jump?
+    hits = r.depth.reshape(-1)[rays]
+    if rays.size:  # F exactly 0 from the reference's root to the hit: one root, rounded flat
+        u = np.linspace(0, 1, 33)
+        ts = found[:, None] + u * (np.where(np.isfinite(hits), hits, found) - found)[:, None]
+        flat = np.all(F(*(o[rays][:, None, :] + ts[..., None] * d[rays][:, None, :]).transpose(2, 0, 1)) == 0, axis=1)
+        rays, found = rays[~(flat & np.isfinite(hits))], found[~(flat & np.isfinite(hits))]
+    if finer_than > 0 and rays.size:
+        # the next sign change after the root, within finer_than
         after = found + 4 * step
         _, t_end, _ = clip_to_box(o[rays], d[rays], (BOX[0],) * 3, (BOX[1],) * 3)
-        nxt, nxt_root = first_crossings(F, o[rays], d[rays], after, np.minimum(after + beside_poles, t_end), step)
-        rays = rays[~(np.isfinite(nxt) & ~nxt_root)]
+        nxt, _ = first_crossings(F, o[rays], d[rays], after, np.minimum(after + finer_than, t_end), step)
+        rays = rays[~np.isfinite(nxt)]
     return rays
 
 
@@ -198,7 +206,7 @@ def test_generated_equations_hit_only_the_surface_and_skip_no_root(method, text)
     distance = distance_to_surface(r, p)
     assert not (distance > 2 * tol).any(), f"{text}: hits off the surface by {np.nanmax(distance):.3g} (tol {tol:.3g})"
     # the first root: nothing before a hit; for certified, nothing on a ray it calls empty. Robust
-    # marching may step over a root that has a pole or a jump within max_step after it (the README)
+    # marching may step over a root that has another sign change within max_step after it (the README)
     certified = method == "certified"
     before = np.where(r.hit, r.depth - 2 * tol, np.inf if certified else -np.inf)
     skipped = skipped_roots(r, F, before, 0.0 if certified else r.scene.march_settings().max_step)
