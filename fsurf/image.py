@@ -100,12 +100,14 @@ class Comparison:
 # --- writing ----------------------------------------------------------------
 
 
-def write(path, rgba, *, depth=None, normal=None, position=None, evals=None, metadata=None) -> None:
+def write(path, rgba, *, depth=None, normal=None, position=None, evals=None, proof=None, metadata=None) -> None:
     """Write a render to `path`, whole or not at all; the format is its extension.
 
     `rgba` is (H, W, 4) linear colour with premultiplied alpha. `depth` and
     `evals` (H, W), `normal` and `position` (H, W, 3) go into an EXR as Z,
-    evals, N.*, P.* channels and are ignored by the other formats. `metadata` (str → str/int/float)
+    evals, N.*, P.* channels, and `proof` (H, W: the certified marcher's 0
+    proven, 1 decided, 2 unproven) as `unproven` (1 where a proof ran out of
+    budget and dense stepping answered, else 0); the other formats ignore them. `metadata` (str → str/int/float)
     becomes image attributes; PNG, TIFF and JPEG store text only, so numbers
     are written as their str() (and TIFF and JPEG keep only standard names
     such as Software and ImageDescription). Raises FsurfError for an unknown
@@ -114,7 +116,7 @@ def write(path, rgba, *, depth=None, normal=None, position=None, evals=None, met
     """
     path = os.fspath(path)
     fmt = format_of(path)
-    pixels, channels = file_pixels(fmt, rgba, depth, normal, position, evals)
+    pixels, channels = file_pixels(fmt, rgba, depth, normal, position, evals, proof)
     attrs = _attributes(fmt, metadata)
     check_folder(path)
     # OpenImageIO encodes into memory and Python does the disk I/O: libpng
@@ -128,17 +130,19 @@ def write(path, rgba, *, depth=None, normal=None, position=None, evals=None, met
         _write_atomic(path, scratch)
 
 
-def file_pixels(fmt: str, rgba, depth=None, normal=None, position=None, evals=None) -> tuple[np.ndarray, list[str]]:
+def file_pixels(
+    fmt: str, rgba, depth=None, normal=None, position=None, evals=None, proof=None
+) -> tuple[np.ndarray, list[str]]:
     """A render's arrays as the pixels and channel names a file of format `fmt` stores.
 
-    EXR: float32 linear premultiplied RGBA plus the Z, evals, N.*, P.* given;
+    EXR: float32 linear premultiplied RGBA plus the Z, evals, unproven, N.*, P.* given;
     others: sRGB with straight alpha, quantised (see the module docstring).
     """
     rgba = np.asarray(rgba, dtype=np.float32)
     if rgba.ndim != 3 or rgba.shape[2] != 4:
         raise ValueError(f"rgba must be (H, W, 4), not {rgba.shape}")
     if fmt == "openexr":
-        return _exr_pixels(rgba, depth, normal, position, evals)
+        return _exr_pixels(rgba, depth, normal, position, evals, proof)
     return _display_pixels(rgba, fmt)
 
 
@@ -222,10 +226,14 @@ def format_of(path: str) -> str:
     return _FORMATS[ext.lower()]
 
 
-def _exr_pixels(rgba, depth, normal, position, evals=None):
+UNPROVEN = 2  # a pixel's proof value (fsurf.march.frustum) where a proof ran out of budget
+
+
+def _exr_pixels(rgba, depth, normal, position, evals=None, proof=None):
     h, w = rgba.shape[:2]
     planes, channels = [rgba], ["R", "G", "B", "A"]
-    for name, arr in (("Z", depth), ("evals", evals)):
+    unproven = None if proof is None else (np.asarray(proof) == UNPROVEN)
+    for name, arr in (("Z", depth), ("evals", evals), ("unproven", unproven)):
         if arr is not None:
             planes.append(_shaped(np.asarray(arr, dtype=np.float32), (h, w), name)[..., None])
             channels.append(name)

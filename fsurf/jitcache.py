@@ -1,7 +1,7 @@
 """Where fsurf's caches live, and numba's cache folder for fsurf's compiled modules, named by their sources.
 
 numba checks only the file that defines a cached function against its cache,
-but fsurf's compiled code calls across modules: the certified, polynomial and
+but fsurf's compiled code calls across modules: the certified (frustum, proven), polynomial and
 skipping marchers inline fsurf/march/rays.py's helpers, the inclusion
 functions call the fourier evaluator. An update that changes one of those files (a
 `git pull` on an editable install) would leave the others' stale machine
@@ -43,7 +43,9 @@ COMPILED_MODULES = (
     "march/rays.py",
     "march/robust.py",
     "march/skip.py",
-    "march/certified.py",
+    "kernels/pruned.py",
+    "march/proven.py",
+    "march/frustum.py",
     "march/roots.py",
     "march/cells.py",
     "mesh/cells.py",

@@ -57,6 +57,10 @@ class Render:
     scene: Scene
     kernel: Kernel
     evals: np.ndarray | None = None  # (H, W) point evaluations per pixel, over all its samples
+    # (H, W) uint8, the certified method only: 0 where the pixel's answer is proven (a proven first hit or a
+    # proven miss), 1 where it was decided at tol (a tangential touch), 2 where a proof ran out of budget and
+    # dense stepping answered (the least sure of its samples; fsurf.march.frustum)
+    proof: np.ndarray | None = None
     camera: object | None = None  # the camera the rays came from: the scene's, or where `view fit` placed it
 
     @property
@@ -91,7 +95,8 @@ class Render:
         return out
 
     def save(self, path) -> None:
-        """Write the image; the format follows the extension (.exr adds Z, evals, N and P channels)."""
+        """Write the image; the format follows the extension (.exr adds Z, evals, N and P channels, and
+        `unproven` for the certified method)."""
         from fsurf import image
 
         image.write(
@@ -101,6 +106,7 @@ class Render:
             normal=self.normal,
             position=self.position,
             evals=self.evals,
+            proof=self.proof,
             metadata=self.metadata(),
         )
 
@@ -137,7 +143,7 @@ def render(
 
     Keyword arguments override what the text's scene statements set, which
     override the defaults (512x512, bounds (-5, 5), eye (12, 9, 15) looking at
-    the origin, fov 40, method robust). `bounds`: a pair for a cube, three
+    the origin, fov 40, method certified). `bounds`: a pair for a cube, three
     pairs for a box, None for unbounded. `theta`/`phi`/`distance` select the
     paper's orbit camera.
     """
@@ -195,6 +201,7 @@ def render_scene(
     total_passes = len(passes) + (0 if centre_is_sample else 1)
     done = 0
     interval_evals, certified_hits, fallbacks, exhausted = [], [], [], []  # what some marchers report beside hits
+    proofs, shared_evals, culled, cells = [], [], [], []  # the certified marcher's own figures
 
     def march_pass(origins, dirs, weight=1.0, window=None):
         """March a batch of rays: a whole pass, or the supersampled pixels' (`weight`: their share of a pass)."""
@@ -209,8 +216,14 @@ def render_scene(
             fallbacks.append(hits.fell_back)
         if hits.exhausted is not None:
             exhausted.append(hits.exhausted)
+        if hits.proof is not None:
+            proofs.append(hits.proof)
+        if hits.shared_evals is not None:
+            shared_evals.append(hits.shared_evals)
+            culled.append(hits.culled[(hits.evals > 0) | (hits.interval_evals > 0)])  # rays that entered the box
+            cells.append(hits.cells)
         done += weight
-        return hits.t, hits.grad, hits.evals
+        return hits.t, hits.grad, hits.evals, hits.proof
 
     t1 = time.perf_counter()
     adaptive = len(passes) > 1 and scene.switch("adaptive_aa")
@@ -218,7 +231,7 @@ def render_scene(
     # its edges, so it chooses as the whole image does and its pixels stay the whole image's
     marched, inner = _grown_window(window, w, h, 2 if adaptive else 0)
     origins, dirs = cameras.rays(scene.camera, w, h, (0.5, 0.5), marched)
-    t, grad, evals = march_pass(origins, dirs, window=marched)
+    t, grad, evals, proof = march_pass(origins, dirs, window=marched)
     rays_marched = t.size
     march_s = time.perf_counter() - t1
 
@@ -231,6 +244,8 @@ def render_scene(
     origins, dirs, hit, depth, normal, rgba, evals = (
         a[inner] for a in (origins, dirs, hit, depth, normal, rgba, evals)
     )
+    if proof is not None:
+        proof = np.ascontiguousarray(proof[inner])
     per_ray = evals.astype(np.int64)  # evaluations per pixel, over all its samples
     if len(passes) > 1:
         # supersample the selected pixels (all of them with adaptive_aa=0): march only their rays,
@@ -243,11 +258,13 @@ def render_scene(
         for jitter in extra:
             sub_origins, sub_dirs = _selected_rays(scene.camera, w, h, jitter, window, selected)
             t3 = time.perf_counter()
-            sub_t, sub_grad, sub_evals = march_pass(sub_origins, sub_dirs, share)
+            sub_t, sub_grad, sub_evals, sub_proof = march_pass(sub_origins, sub_dirs, share)
             march_s += time.perf_counter() - t3
             t2 += time.perf_counter() - t3
             colour_sum += shade(sub_t, sub_grad, sub_dirs, basis, **colours)[0]
             per_ray[selected] += sub_evals
+            if proof is not None:
+                proof[selected] = np.maximum(proof[selected], sub_proof)  # as sure as its least sure sample
             rays_marched += sub_t.size
         rgba[selected] = colour_sum / len(passes)
     if scene.view == "evals":  # the marcher's work instead of the surface: black (none) to yellow (the most)
@@ -286,12 +303,33 @@ def render_scene(
         stats["exhausted_fraction"] = sum(int(e.sum()) for e in exhausted) / max(1, sum(e.size for e in exhausted))
     if interval_evals:
         stats["interval_evals_per_ray_mean"] = sum(float(e.sum()) for e in interval_evals) / per_ray.size
-    if marcher.interval is not None:
+    if certified_hits:
         proven = np.concatenate([c.ravel() for c in certified_hits])
-        stats["certified_fraction"] = float(proven.mean()) if proven.size else 1.0
+        stats["certified_fraction"] = float(proven.mean()) if proven.size else 1.0  # hits proven the first root
+    if proof is not None:
+        from fsurf.march.frustum import DECIDED, UNPROVEN
+
+        # pixels a proof ran out of budget on (dense stepping answered them: never a silent miss), and those
+        # decided at tol (touches)
+        stats["unproven_fraction"] = float((proof == UNPROVEN).mean())
+        stats["decided_fraction"] = float((proof == DECIDED).mean())
+    if shared_evals:
+        stats["shared_cells"] = marcher.scene.switch("skip_empty")
+        # interval evaluations per ray above count the shared cells' too, each divided among the rays sharing it
+        stats["shared_interval_evals_per_ray_mean"] = sum(float(e.sum()) for e in shared_evals) / per_ray.size
+        parts = np.concatenate([c.ravel() for c in culled])
+        stats["culled_fraction"] = float(parts.mean()) if parts.size else 0.0  # of a ray's searched length
+        from fsurf.march.frustum import CELL_FIGURES
+
+        by_level = sum(cells)
+        stats["cells"] = dict(zip(CELL_FIGURES, (int(c) for c in by_level.sum(axis=0)), strict=True))
+        # per level: cells of more than 64 rays, 17-64, 5-16, 2-4, 1
+        stats["cells_by_level"] = [dict(zip(CELL_FIGURES, (int(c) for c in row), strict=True)) for row in by_level]
     if given.fit:
         stats["fitted_camera"] = scene.camera.describe()
-    return Render(depth, normal, rgba, origins, dirs, stats, given, kernel, evals=per_ray, camera=scene.camera)
+    return Render(
+        depth, normal, rgba, origins, dirs, stats, given, kernel, evals=per_ray, camera=scene.camera, proof=proof
+    )
 
 
 def compiled(scene: Scene):

@@ -53,7 +53,7 @@ class Scene:
     height: int = 512
     bounds: Bounds = ((-5.0, 5.0),) * 3
     camera: Camera = field(default_factory=Pinhole)
-    method: str = "robust"
+    method: str = METHODS[0]  # certified
     aa: int = 1
     front: tuple[float, float, float] = FRONT
     back: tuple[float, float, float] = BACK

@@ -328,6 +328,7 @@ def run(
             normal=result.normal,
             position=result.position,
             evals=result.evals,
+            proof=result.proof,
             metadata=metadata,
         )
         outcome.rendered.append(frame.index)

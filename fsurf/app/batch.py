@@ -74,6 +74,7 @@ class Result:
     normal: np.ndarray | None = None
     position: np.ndarray | None = None
     evals: np.ndarray | None = None  # point evaluations per pixel
+    proof: np.ndarray | None = None  # the certified method's: 0 proven, 1 decided, 2 unproven (Render.proof)
     metadata: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
 
@@ -94,7 +95,7 @@ def render_task(task: Task, progress: Callable[[float], None] | None = None) -> 
 
 
 def _result(r, aovs: bool) -> Result:
-    extra = dict(depth=r.depth, normal=r.normal, position=r.position, evals=r.evals) if aovs else {}
+    extra = dict(depth=r.depth, normal=r.normal, position=r.position, evals=r.evals, proof=r.proof) if aovs else {}
     return Result(rgba=r.rgba, metadata=r.metadata(), stats=r.stats, **extra)
 
 

@@ -80,7 +80,7 @@ def _assemble(results, rows: image.RowWriter, fmt: str, width: int, tile: int) -
     for task, result in results:
         x0, y0, x1, y1 = task.window
         pixels, channels = image.file_pixels(
-            fmt, result.rgba, result.depth, result.normal, result.position, result.evals
+            fmt, result.rgba, result.depth, result.normal, result.position, result.evals, result.proof
         )
         band = y0 // tile
         if band not in bands:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 ENTRY_MODULES = (
     "fsurf.march.robust",
     "fsurf.march.skip",
-    "fsurf.march.certified",
+    "fsurf.march.frustum",
     "fsurf.march.roots",
     "fsurf.shade",
     "fsurf.app.sampling",

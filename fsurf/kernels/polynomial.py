@@ -6,7 +6,7 @@ can be isolated for certain instead of searched for, as SURFER does
 (fsurf.march.roots). Here:
 
 1. `plan` decides, once per scene, whether the path applies (a polynomial of
-   degree 1 to MAX_DEGREE, the `polynomial` switch on, the robust method) and
+   degree 1 to MAX_DEGREE, the `polynomial` switch on, the robust or certified method) and
    says why not otherwise.
 2. Per equation, a kernel is generated (readable, printed with
    fsurf.kernels.surface's printer and cached like the surface kernel):
@@ -80,7 +80,7 @@ class Plan:
 
 def plan(expr, parameters: tuple[str, ...], equation: str, *, method: str, enabled: bool) -> Plan:
     """The polynomial solver for F = `expr` when it applies, else the reason it is marched."""
-    if method != "robust":
+    if method not in ("robust", "certified"):
         return Plan(None, f"{method} marching")
     if not enabled:
         return Plan(None, "marching (set polynomial=0)")

@@ -1,10 +1,13 @@
 """A scene's equation and method → the marcher its rays get: the one place that chooses.
 
-- `certified`: interval-proven segment splitting (fsurf.march.certified),
-  with its interval kernel.
-- `robust`, when F is a polynomial of low degree (and `set polynomial` is
-  on): the exact per-ray solver (fsurf.march.roots); rays it cannot trust go
-  to the robust marcher.
+- `certified` (the default): never misses a first root. Interval bounds
+  shared across the rays of frustum cells (fsurf.march.frustum) and per-ray
+  proofs (fsurf.march.proven), with the pruned interval kernels
+  (fsurf.kernels.pruned).
+- `certified` or `robust`, when F is a polynomial of low degree (and `set
+  polynomial` is on): first the exact per-ray solver (fsurf.march.roots);
+  rays it cannot trust go to the scene's marcher (certified: the never-miss
+  path, ray by ray; robust: the robust marcher).
 - `robust`, `monotone`, `newton` otherwise (fsurf.march.robust); robust
   first narrows each pixel's ray to what interval bounds allow
   (fsurf.march.skip) where that pays off.
@@ -32,7 +35,7 @@ class Marcher:
     surface: object  # the point kernel
     params: np.ndarray
     reason: str  # what stats["solver"] says: "polynomial (degree 4)", or why the scene is marched
-    interval: object | None = None  # the certified marcher's interval kernel
+    interval: object | None = None  # the certified marcher's pruned interval kernels (fsurf.kernels.pruned)
     polynomial: object | None = None  # fsurf.kernels.polynomial.PolynomialSurface
     skipper: object | None = None  # the empty-space pre-pass's interval kernel (F alone)
     entries: tuple = ()  # the compiled entry points (fsurf.jitcache.Entry) its rays need
@@ -44,24 +47,14 @@ class Marcher:
         """March rays shaped (H, W, 3) — the pixel centres of `window` (None: the whole image) — or (N, 3)."""
         scene = self.scene
         bounds, settings = scene.bounds, scene.march_settings()
-        if self.interval is not None:
-            from fsurf.march import certified, skip
-
-            # the tile pre-pass over the whole image's blocks, so a window's pixels are the whole image's;
-            # supersampled rays (N, 3) come in an order that depends on the window: they march whole
-            if origins.ndim == 3:
-                span = skip.grid_span(self.interval, self.params, origins, directions, scene, window)
-            else:
-                n = origins.shape[0]
-                span = (np.full(n, -np.inf), np.full(n, np.inf), np.zeros(n))
-            return certified.march(
-                self.surface, self.interval, self.params, origins, directions, bounds, settings, progress, span
-            )
+        if self.interval is not None and self.polynomial is None:
+            return self.certified(origins, directions, progress, window)
         if self.polynomial is not None:
             from fsurf.march import roots
 
+            fallback = None if self.interval is None else (lambda o, d: self.certified(o, d))
             return roots.march(
-                self.polynomial, self.surface, self.params, origins, directions, bounds, settings, progress
+                self.polynomial, self.surface, self.params, origins, directions, bounds, settings, progress, fallback
             )
         from fsurf.march import robust
 
@@ -78,6 +71,21 @@ class Marcher:
             hits.interval_evals = span[2]
         return hits
 
+    def certified(self, origins, directions, progress=None, window=None) -> Hits:
+        """The never-miss march (fsurf.march.frustum): pixel centres in tiles of the whole image, so a
+        window's pixels are the whole image's; other rays (N, 3) each alone, so theirs are too."""
+        from fsurf.march import frustum
+
+        share = self.scene.switch("skip_empty")  # `set skip_empty=0`: no shared cells, every ray alone
+        if origins.ndim == 3:
+            return frustum.grid_march(
+                self.surface, self.interval, self.params, origins, directions, self.scene, window, progress, share
+            )
+        bounds, settings = self.scene.bounds, self.scene.march_settings()
+        return frustum.march(
+            self.surface, self.interval, self.params, origins, directions, bounds, settings, progress, share
+        )
+
 
 def choose(scene, expr, kernel) -> Marcher:
     """The marcher for `scene` whose F (fourier boxes resolved) is `expr`, compiled into `kernel`.
@@ -87,17 +95,25 @@ def choose(scene, expr, kernel) -> Marcher:
     """
     names, text = scene.equation.parameters, scene.equation.text
     params = kernel.parameter_array(scene.env.parameters)
-    if scene.method == "certified":
-        from fsurf.kernels.interval import compile_interval
-        from fsurf.march import certified, skip
-
-        interval = compile_interval(expr, names, text)
-        entries = (certified.ENTRY, skip.ENTRY)  # its tile pre-pass is skip's
-        return Marcher(scene, kernel.surface, params, "certified marching", interval=interval, entries=entries)
     from fsurf.kernels.polynomial import plan
     from fsurf.march import robust
 
     solver = plan(expr, names, text, method=scene.method, enabled=scene.switch("polynomial"))
+    if scene.method == "certified":
+        from fsurf.kernels.pruned import compile_pruned
+        from fsurf.march import frustum
+
+        pruned = compile_pruned(expr, names, text)
+        if solver.surface is not None:
+            from fsurf.march import roots
+
+            # a polynomial F is solved along each ray; the never-miss path takes the rays it cannot trust
+            entries = (roots.ENTRY, frustum.ENTRY)
+            return Marcher(
+                scene, kernel.surface, params, solver.reason, interval=pruned, polynomial=solver.surface,
+                entries=entries,
+            )  # fmt: skip
+        return Marcher(scene, kernel.surface, params, solver.reason, interval=pruned, entries=(frustum.ENTRY,))
     if solver.surface is not None:
         from fsurf.march import roots
 

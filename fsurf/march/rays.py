@@ -47,10 +47,15 @@ class Hits:
 
     `t`: distance along the unit ray to the first hit, inf for none; `grad`:
     ∇F there (…, 3), NaN for none; `evals`: point evaluations. The certified
-    marcher adds `interval_evals` (shared pre-pass work divided over its rays)
-    and `certified` (hits proven first); the polynomial solver adds
-    `fell_back` (rays it left to the marcher); the robust, monotone and newton
-    marchers add `exhausted` (misses whose max_steps ran out first: not proven).
+    marcher (fsurf.march.frustum) adds `interval_evals` (its own and its shares
+    of the cells it shared with other rays), `certified` (hits proven first),
+    `proof` (uint8: 0 proven, 1 decided at tol, 2 unproven: a proof ran out of
+    budget and dense stepping answered), `shared_evals` (the shares alone),
+    `culled` (the share of the searched length that shared cells proved
+    empty) and `cells` (what became of the shared cells, per level); the
+    polynomial solver adds `fell_back` (rays it left to the marcher); the
+    robust, monotone and newton marchers add `exhausted` (misses whose
+    max_steps ran out first: not proven).
     """
 
     t: np.ndarray
@@ -60,6 +65,10 @@ class Hits:
     certified: np.ndarray | None = None
     fell_back: np.ndarray | None = None
     exhausted: np.ndarray | None = None
+    proof: np.ndarray | None = None
+    shared_evals: np.ndarray | None = None
+    culled: np.ndarray | None = None
+    cells: np.ndarray | None = None
 
 
 class RayBatch:

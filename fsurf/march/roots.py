@@ -302,12 +302,16 @@ def march(
     bounds,
     settings: MarchSettings,
     progress: Callable[[float], None] | None = None,
+    fallback: Callable | None = None,
 ) -> Hits:
     """First roots of every ray, t = inf where nothing was hit; `fell_back` marks rays the polynomial left.
 
     Like fsurf.march.robust.march (same arrays, chunks for Ctrl-C and
-    `progress`); the rays the polynomial cannot be trusted on are marched by
-    the robust marcher afterwards.
+    `progress`); the rays the polynomial cannot be trusted on are marched
+    afterwards: by `fallback(origins, directions)` → Hits for (N, 3) rays when
+    given (the certified method's never-miss path), else by the robust
+    marcher. With a fallback, `proof` says how sure each answer is (a solved
+    ray's is proven: 0) and `interval_evals` counts the fallback's.
     """
     entry = load()
     rays = RayBatch(origins, directions)
@@ -325,12 +329,22 @@ def march(
             t[c], grad[c], evals[c], fell[c],
         )  # fmt: skip
     exhausted = np.zeros(rays.n, dtype=np.bool_)  # a solved ray is a proven answer
+    proof = np.zeros(rays.n, dtype=np.uint8) if fallback is not None else None
+    interval_evals = np.zeros(rays.n) if fallback is not None else None
     if fell.any():
-        marched = robust.march(surface, p, o[fell], d[fell], bounds, settings, "robust")
+        if fallback is not None:
+            marched = fallback(o[fell], d[fell])
+            proof[fell], interval_evals[fell] = marched.proof, marched.interval_evals
+        else:
+            marched = robust.march(surface, p, o[fell], d[fell], bounds, settings, "robust")
+            exhausted[fell] = marched.exhausted
         t[fell], grad[fell] = marched.t, marched.grad
         evals[fell] += marched.evals
-        exhausted[fell] = marched.exhausted
     if progress is not None:
         progress(1.0)
     shaped = rays.shaped
-    return Hits(shaped(t), shaped(grad), shaped(evals), fell_back=shaped(fell), exhausted=shaped(exhausted))
+    hits = Hits(shaped(t), shaped(grad), shaped(evals), fell_back=shaped(fell), exhausted=shaped(exhausted))
+    if fallback is not None:
+        hits.proof, hits.interval_evals = shaped(proof), shaped(interval_evals)
+        hits.certified = hits.proof == 0
+    return hits

@@ -2,7 +2,7 @@
 
     fsurf render "EQUATION" -o out.png [--size 512x512] [--bounds -5:5] [--eye 12,9,15]
                  [--look-at 0,0,0] [--up 0,1,0] [--fov 40] [--theta 30 --phi -20 --distance 20]
-                 [--method robust|newton|monotone] [--aa N] [--set tol=1e-9] [--stats] [--show-code]
+                 [--method certified|robust|newton|monotone] [--aa N] [--set tol=1e-9] [--stats] [--show-code]
                  [--tiles 1024 [--workers N] [--scheduler tcp://HOST:PORT]]
     fsurf run scene.fsurf [-o out.png] [--stats] [--workers N] [--scheduler ADDR]
     fsurf animate scene.fsurf -o out/frame_%04d.png [--frames N] [--workers N] [--scheduler ADDR]
@@ -95,9 +95,10 @@ SCENE_HELP = {
     "--up": ("X,Y,Z", "which way is up in the image", "0,1,0"),
     "--fov": ("DEGREES", "vertical field of view", "40"),
     "--method": (
-        "robust|certified|monotone|newton",
-        "the root finder: robust; certified (interval-proven, never misses); the paper's monotone and newton",
-        "robust",
+        "certified|robust|monotone|newton",
+        "the root finder: certified (never misses a first root: every stretch passed over is proven empty); "
+        "robust (faster, can miss thin or fine features); the paper's monotone and newton",
+        "certified",
     ),
     "--aa": ("N", "N x N supersampling, where neighbouring pixels differ", "1, none"),
     "--front": ("COLOUR", 'the side where F > 0: a name, "#rrggbb" or r,g,b', _hex((0.95, 0.70, 0.25))),

@@ -467,7 +467,7 @@ class Session:
         """(label, value) pairs describing the scene, for the bottom toolbar."""
         s = self.scene
         items = [("size", f"{s.width}x{s.height}"), ("bounds", _bounds_text(s.bounds)), ("camera", _camera_text(s))]
-        if s.method != "robust":
+        if s.method != METHODS[0]:  # the default goes unsaid
             items.append(("method", s.method))
         if s.aa > 1:
             items.append(("aa", str(s.aa)))

@@ -179,7 +179,7 @@ def test_builtin_table():
     assert BUILTIN_FUNCTIONS["min"] == (1, None)
     assert BUILTIN_FUNCTIONS["sin"] == (1, 1)
     assert CONSTANTS == ("pi", "e", "tau")
-    assert METHODS == ("robust", "newton", "monotone", "certified")
+    assert METHODS == ("certified", "robust", "newton", "monotone")
 
 
 def test_cbrt_is_real():
@@ -440,7 +440,7 @@ def test_method():
     for method in METHODS:
         assert setting(f"method {method}") == ("method", method)
     assert where("method newtn") == ("unknown method 'newtn' — did you mean 'newton'?", 1, 8)
-    assert where("method fast")[0] == "unknown method 'fast' (choose robust, newton, monotone, certified)"
+    assert where("method fast")[0] == "unknown method 'fast' (choose certified, robust, newton, monotone)"
 
 
 @pytest.mark.parametrize(
@@ -669,7 +669,7 @@ def test_crlf_line_endings():
         (
             "method 2",
             "'method' at the start of a statement begins a setting, written like: "
-            "method robust | newton | monotone | certified",
+            "method certified | robust | newton | monotone",
             1,
             8,
         ),

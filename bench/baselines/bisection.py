@@ -1,6 +1,8 @@
-"""rays + point and interval kernels → first hits that no surface can hide from.
+"""rays + point and interval kernels → first hits by per-ray interval bisection: the old `certified` marcher.
 
-`method="certified"`: each ray's segment inside the box is split in two,
+The method `certified` was this until issue 16 (now fsurf.march.frustum:
+interval work shared across rays, proofs steered by a candidate root); it is
+kept as a baseline for bench.hard_scenes. Each ray's segment inside the box is split in two,
 depth first and nearest half first. The interval kernel bounds F and ∇F over
 the box that holds a segment:
 
@@ -185,11 +187,11 @@ def _signature():
     )
 
 
-ENTRY = Entry("certified marcher", _march_certified, _signature, estimate_s=8.0)
+ENTRY = Entry("bisection baseline marcher", _march_certified, _signature, estimate_s=8.0)
 
 
 def load() -> Callable:
-    """The parallel certified marcher, compiled (or loaded from numba's cache) on first use."""
+    """The parallel bisection marcher, compiled (or loaded from numba's cache) on first use."""
     return ENTRY.load()
 
 

@@ -1,0 +1,246 @@
+"""a stretch [a, b] of one ray + point and pruned interval kernels → its proven first root, or proof there is none.
+
+The per-ray half of the default marcher (fsurf.march.frustum hands each ray the
+stretches its shared cells could not rule out). A stretch is cut into
+pieces, nearest first; the slope kernel (fsurf.kernels.pruned) bounds F and ∇F·d
+over the box of each piece:
+
+- F's bounds exclude 0: no root in the piece (or F is undefined on all of it);
+- ∇F·d's bounds exclude 0 and F's are finite (no pole): F is monotone on the
+  piece, so it holds a root exactly when its ends differ in sign, and that
+  root is unique: refined to `tol` by Newton/bisection, it is the proven
+  first root of the stretch, since every piece before it was ruled out;
+- otherwise the piece is cut again. Blind halving would spend two interval
+  evaluations per halving on the way to a root, so the cuts follow a
+  candidate instead: the robust marcher's point steps find the likely first
+  root r first (a few point evaluations), and a piece holding r is cut into
+  a small piece around r, which soon becomes monotone, and the stretch
+  before it; pieces before r are cut where their distances to r have their
+  geometric mean, so that each part is about as far from r as it is long,
+  which is what interval bounds can rule out. If r was not the first root,
+  a piece before it fails to be ruled out and the search goes on there.
+
+Pieces as short as `tol` are decided much as the old certified marcher did:
+a sign change whose refinement leaves |F| below half the larger end's is a
+root, one that makes it grow or keeps it is a pole or a jump (no surface); no sign change with |F| at the bottom
+of a dip within `tol` of zero, as a double root leaves it, is a tangential
+touch (a hit, decided rather than proven). Where a ray needs more than
+BUDGET interval evaluations, the proof stops and the safe path answers for
+the rest of the stretch: the robust marcher stepping at 1/DENSE_STEPS of it,
+with its dip detection; the answer is marked unproven, never a silent miss.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+from numba import njit
+
+from fsurf.kernels.pruned import fdown as down
+from fsurf.kernels.pruned import fup as up
+from fsurf.march.rays import at, finite, refine
+from fsurf.march.robust import _robust
+
+# what one stretch of a ray can come to
+EMPTY, HIT, TOUCH, UNPROVEN_HIT, UNPROVEN_EMPTY = 0, 1, 2, 3, 4
+
+STACK = 96  # pending pieces of a stretch: three per cut at most, far more than tol ever needs
+BUDGET = 600  # interval evaluations a ray may spend on proofs before the safe path answers
+CANDIDATE_STEPS = 64  # point evaluations the search for a candidate root may spend
+CANDIDATE_SPLITS = 8  # the candidate search cuts a piece into at least this many steps
+SEARCHES = 4  # candidate searches per stretch (a new one once the last candidate is passed)
+DENSE_STEPS = 512  # the safe path steps at this fraction of the stretch left to it
+NEAR = 4.0  # a sample within NEAR·tol·|∇F·d| of zero touches the surface ...
+TOUCH_SCALE = 1e-6  # ... when its |F| is also this small beside |F| at the stretch's ends
+WIDEN = 4.0 * 2.0**-52  # a piece's box is widened by this share of its coordinates (rounding of o + t d)
+
+_jit = functools.partial(njit, nogil=True, error_model="numpy")
+
+
+@_jit(inline="always")
+def span(o, d, a, b):
+    """Bounds of o + t d for t in [a, b], widened past the rounding of o + t d."""
+    u, v = o + a * d, o + b * d
+    lo, hi = min(u, v), max(u, v)
+    slack = WIDEN * (abs(o) + abs(a * d) + abs(b * d))
+    return down(lo - slack), up(hi + slack)
+
+
+@_jit(inline="always")
+def bound(slope, ox, oy, oz, dx, dy, dz, p, a, b, c, out):
+    """(flo, fhi, slo, shi): F and ∇F·d over the box of the ray's piece [a, b], given the choices `c`."""
+    xlo, xhi = span(ox, dx, a, b)
+    ylo, yhi = span(oy, dy, a, b)
+    zlo, zhi = span(oz, dz, a, b)
+    return slope(xlo, xhi, ylo, yhi, zlo, zhi, dx, dx, dy, dy, dz, dz, p, c, out)
+
+
+@_jit(inline="always")
+def monotone(flo, fhi, slo, shi):
+    """F bounded (so no pole inside) and its derivative along the ray of one sign: at most one root."""
+    return -math.inf < flo and fhi < math.inf and (slo > 0.0 or shi < 0.0)
+
+
+@_jit(inline="always")
+def near_zero(f, slope, tol):
+    """|F| within NEAR·tol·|∇F·d| of zero: worth asking whether it touches (which needs the ray's scale)."""
+    return finite(f) and abs(f) <= NEAR * tol * abs(slope)
+
+
+@_jit(inline="always")
+def _touches(f, slope, tol, scale):
+    """|F| is zero to within tol along the ray and tiny beside the ray's own |F| (a pole's is huge)."""
+    return finite(f) and abs(f) <= NEAR * tol * slope and abs(f) <= TOUCH_SCALE * scale
+
+
+@_jit
+def decide_small(surface, ox, oy, oz, dx, dy, dz, p, a, b, tol, scale):
+    """A piece no longer than tol: (kind, t, gradient, evals) with kind EMPTY, HIT or TOUCH."""
+    fa, ax, ay, az, ga = at(surface, ox, oy, oz, dx, dy, dz, a, p)
+    m = 0.5 * (a + b)
+    fm, mx, my, mz, gm = at(surface, ox, oy, oz, dx, dy, dz, m, p)
+    fb, bx, by, bz, gb = at(surface, ox, oy, oz, dx, dy, dz, b, p)
+    evals = 3
+    if fa == 0.0:
+        return HIT, a, ax, ay, az, evals
+    for lo, flo, glo, hi, fhi, ghi in ((a, fa, ga, m, fm, gm), (m, fm, gm, b, fb, gb)):
+        if finite(flo) and finite(fhi) and (flo < 0.0) != (fhi < 0.0):
+            r, fr, rx, ry, rz, e = refine(surface, ox, oy, oz, dx, dy, dz, p, lo, flo, glo, hi, fhi, ghi, tol)
+            evals += e
+            # a root leaves |F| below half the larger end's (an end may already sit on the root, within
+            # rounding); a pole makes it grow, a jump (sign, atan2's cut) keeps it
+            if abs(fr) <= 0.5 * max(abs(flo), abs(fhi)):
+                return HIT, r, rx, ry, rz, evals
+            return EMPTY, math.inf, math.nan, math.nan, math.nan, evals  # a pole or a jump
+    if fm == 0.0:
+        return HIT, m, mx, my, mz, evals
+    slope = max(abs(ga), abs(gm), abs(gb))
+    # the lowest of the three samples; ∇F vanishes at a double root, so the normal comes from beside it
+    if _touches(fa, slope, tol, scale) and not abs(fm) < abs(fa):
+        return TOUCH, a, mx, my, mz, evals
+    if _touches(fm, slope, tol, scale) and not abs(fb) < abs(fm):
+        return TOUCH, m, ax, ay, az, evals
+    if _touches(fb, slope, tol, scale):
+        return TOUCH, b, mx, my, mz, evals
+    return EMPTY, math.inf, math.nan, math.nan, math.nan, evals
+
+
+@_jit
+def candidate(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol):
+    """The robust marcher's first root in [u, v] (inf for none), whether F crosses zero there, and evals."""
+    step = (v - u) / CANDIDATE_SPLITS
+    r, _, _, _, evals = _robust(surface, ox, oy, oz, dx, dy, dz, p, u, v, min(tol, step), step, tol, CANDIDATE_STEPS)
+    if not r < math.inf:
+        return math.inf, False, evals
+    fl = at(surface, ox, oy, oz, dx, dy, dz, max(u, r - 2.0 * tol), p)[0]
+    fr = at(surface, ox, oy, oz, dx, dy, dz, min(v, r + 2.0 * tol), p)[0]
+    return r, (fl < 0.0) != (fr < 0.0), evals + 2
+
+
+@_jit(inline="always")
+def _push(seg_a, seg_b, seg_c, n, a, b, choices):
+    seg_a[n], seg_b[n] = a, b
+    seg_c[n, :] = choices
+    return n + 1
+
+
+@_jit
+def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, seg_a, seg_b, seg_c, out, budget):
+    """The first root of one ray in [a, b]: (kind, t, ∇F, point evals, interval evals, start of what is unproven).
+
+    `ends` holds the ray's whole segment [t0, t1] and |F| at its ends (-1 until
+    needed: `scale_of` fills it in), what a touch's |F| must be tiny beside.
+    `choices` are those proven for a box holding the whole stretch (fsurf.kernels.pruned);
+    seg_a, seg_b (STACK) and seg_c (STACK × choices), `out` (choices) are scratch.
+    `budget` interval evaluations may be spent; after that the safe path answers
+    (UNPROVEN_HIT or UNPROVEN_EMPTY, with everything before the returned start proven).
+    """
+    n = _push(seg_a, seg_b, seg_c, 0, a, b, choices)
+    point_evals, interval_evals = 0, 0
+    r, crossing, searches = math.nan, False, 0  # the candidate first root
+    scale = ends[2]
+    last_t, last_f, last_g = math.nan, math.nan, math.nan  # the last point evaluated, reused at the next piece
+    while n > 0:
+        n -= 1
+        u, v = seg_a[n], seg_b[n]
+        if interval_evals >= budget:
+            # -- the safe path: dense robust steps over what is left of the stretch
+            step = max(tol, (b - u) / DENSE_STEPS)
+            t, gx, gy, gz, e = _robust(surface, ox, oy, oz, dx, dy, dz, p, u, b, min(tol, step), step, tol, 1 << 30)
+            kind = UNPROVEN_HIT if t < math.inf else UNPROVEN_EMPTY
+            return kind, t, gx, gy, gz, point_evals + e, interval_evals, u
+        flo, fhi, slo, shi = bound(slope, ox, oy, oz, dx, dy, dz, p, u, v, seg_c[n], out)
+        interval_evals += 1
+        if not (flo <= 0.0 <= fhi):
+            continue  # proven: no root here (or F is undefined on all of it)
+        if monotone(flo, fhi, slo, shi):
+            if u == last_t:
+                fu, gu = last_f, last_g
+            else:
+                fu, _, _, _, gu = at(surface, ox, oy, oz, dx, dy, dz, u, p)
+                point_evals += 1
+            fv, vx, vy, vz, gv = at(surface, ox, oy, oz, dx, dy, dz, v, p)
+            point_evals += 1
+            last_t, last_f, last_g = v, fv, gv
+            if finite(fu) and finite(fv):
+                if fu == 0.0:
+                    _, ux, uy, uz, _ = at(surface, ox, oy, oz, dx, dy, dz, u, p)
+                    return HIT, u, ux, uy, uz, point_evals + 1, interval_evals, v
+                if fv == 0.0:
+                    return HIT, v, vx, vy, vz, point_evals, interval_evals, v
+                if (fu < 0.0) != (fv < 0.0):
+                    t, _, tx, ty, tz, e = refine(surface, ox, oy, oz, dx, dy, dz, p, u, fu, gu, v, fv, gv, tol)
+                    return HIT, t, tx, ty, tz, point_evals + e, interval_evals, v
+                # no sign change: no root inside; but a double root may sit right at an end
+                if scale < 0.0 and (near_zero(fu, gu, tol) or near_zero(fv, gv, tol)):
+                    scale = scale_of(surface, ox, oy, oz, dx, dy, dz, p, ends)
+                    point_evals += 2
+                if _touches(fu, abs(gu), tol, scale):
+                    _, ux, uy, uz, _ = at(surface, ox, oy, oz, dx, dy, dz, u, p)
+                    return TOUCH, u, ux, uy, uz, point_evals + 1, interval_evals, v
+                if _touches(fv, abs(gv), tol, scale):
+                    return TOUCH, v, vx, vy, vz, point_evals, interval_evals, v
+                continue
+        if v - u <= tol:
+            if scale < 0.0:
+                scale = scale_of(surface, ox, oy, oz, dx, dy, dz, p, ends)
+                point_evals += 2
+            kind, t, gx, gy, gz, e = decide_small(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol, scale)
+            point_evals += e
+            if kind != EMPTY:
+                return kind, t, gx, gy, gz, point_evals, interval_evals, v
+            continue
+        # -- cut the piece: around the candidate root, or towards it
+        if not (u < r) and searches < SEARCHES:
+            searches += 1
+            r, crossing, e = candidate(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol)
+            point_evals += e
+        if n + 3 > STACK:
+            continue  # cannot happen for tol above 2^-60 of the stretch; never overflow
+        if u < r < v:
+            h = 0.25 * (v - u) if crossing else min(4.0 * tol, 0.25 * (v - u))
+            lo, hi = max(u, r - h), min(v, r + h)
+            if hi < v:
+                n = _push(seg_a, seg_b, seg_c, n, hi, v, out)
+            n = _push(seg_a, seg_b, seg_c, n, lo, hi, out)
+            if u < lo:
+                n = _push(seg_a, seg_b, seg_c, n, u, lo, out)
+            continue
+        m = 0.5 * (u + v)
+        if v < r < math.inf:
+            g = r - math.sqrt((r - u) * (r - v))  # as far from r as each part is long
+            if u + 0.01 * (v - u) < g < v - 0.01 * (v - u):
+                m = g
+        n = _push(seg_a, seg_b, seg_c, n, m, v, out)
+        n = _push(seg_a, seg_b, seg_c, n, u, m, out)
+    return EMPTY, math.inf, math.nan, math.nan, math.nan, point_evals, interval_evals, b
+
+
+@_jit
+def scale_of(surface, ox, oy, oz, dx, dy, dz, p, ends):
+    """The larger |F| at the ends of the ray's segment (ends[0], ends[1]), kept in ends[2]."""
+    fa = at(surface, ox, oy, oz, dx, dy, dz, ends[0], p)[0]
+    fb = at(surface, ox, oy, oz, dx, dy, dz, ends[1], p)[0]
+    ends[2] = max(abs(fa) if finite(fa) else 0.0, abs(fb) if finite(fb) else 0.0)
+    return ends[2]
