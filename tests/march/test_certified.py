@@ -31,11 +31,10 @@ def test_certified_fraction_is_the_share_of_hits_proven_first():
         assert r.hit.any() and r.stats["certified_fraction"] == proven, case
 
 
-@pytest.mark.xfail(strict=True, reason="issue 16: the never-miss marcher counts unproven pixels")
 def test_an_exhausted_budget_is_counted_never_a_silent_miss():
     """With set max_steps=200 the double-root sphere's touches need more splits than the budget
     allows: each pixel it gives up on must be counted in stats["unproven_fraction"], never shown
-    as a miss nobody hears of (today 30 hits are lost and no statistic says so)."""
+    as a miss nobody hears of (the per-ray bisection marcher lost 30 hits and no statistic said so)."""
     c = THIN["double root"]
     r = fsurf.render(
         c.equation, width=96, height=96, bounds=c.box, eye=c.eye, method="certified", settings={"max_steps": 200}

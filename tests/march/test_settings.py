@@ -126,12 +126,14 @@ def test_max_steps_bounds_the_work_and_an_exhausted_ray_is_counted(method, budge
 
 
 def test_max_steps_is_the_certified_budget():
-    """It counts point and interval evaluations together; a small one loses hits (that they must be
-    counted is test_certified's)."""
+    """It caps the interval evaluations a ray may spend on proofs (fsurf.march.frustum.budget); where a
+    small one runs out, dense stepping answers and the pixel is counted unproven, and no hit is lost
+    (that none is missed is test_certified's)."""
     c = THIN["double root"]
     r = render(c.equation, "certified", dict(width=48, height=48, bounds=c.box, eye=c.eye), max_steps=200)
     roomy = render(c.equation, "certified", dict(width=48, height=48, bounds=c.box, eye=c.eye))
-    assert r.hit.sum() < roomy.hit.sum()  # the budget ran out on some rays
+    assert r.stats["unproven_fraction"] > 0.0 and roomy.stats["unproven_fraction"] == 0.0
+    assert r.hit.sum() >= roomy.hit.sum()
 
 
 @pytest.mark.parametrize("method", METHODS)
