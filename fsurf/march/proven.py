@@ -21,8 +21,9 @@ over the box of each piece:
   a piece before it fails to be ruled out and the search goes on there.
 
 Pieces as short as `tol` are decided much as the old certified marcher did:
-a sign change whose refinement leaves |F| below half the larger end's is a
-root, one that makes it grow or keeps it is a pole or a jump (no surface); no sign change with |F| at the bottom
+a sign change whose refinement leaves |F| below half the smaller end's (or
+tiny beside the ray's |F|, TOUCH_SCALE) is a root, one that makes it grow
+or keeps it is a pole or a jump (no surface); no sign change with |F| at the bottom
 of a dip within `tol` of zero, as a double root leaves it, is a tangential
 touch (a hit, decided rather than proven). Where a ray needs more than
 BUDGET interval evaluations, the proof stops and the safe path answers for
@@ -45,7 +46,7 @@ from fsurf.march.robust import _robust
 # what one stretch of a ray can come to
 EMPTY, HIT, TOUCH, UNPROVEN_HIT, UNPROVEN_EMPTY = 0, 1, 2, 3, 4
 
-STACK = 96  # pending pieces of a stretch: three per cut at most, far more than tol ever needs
+STACK = 256  # pending pieces of a stretch (a cut adds one or two); a full stack sends the rest to the safe path
 BUDGET = 600  # interval evaluations a ray may spend on proofs before the safe path answers
 CANDIDATE_STEPS = 64  # point evaluations the search for a candidate root may spend
 CANDIDATE_SPLITS = 8  # the candidate search cuts a piece into at least this many steps
@@ -108,9 +109,10 @@ def decide_small(surface, ox, oy, oz, dx, dy, dz, p, a, b, tol, scale):
         if finite(flo) and finite(fhi) and (flo < 0.0) != (fhi < 0.0):
             r, fr, rx, ry, rz, e = refine(surface, ox, oy, oz, dx, dy, dz, p, lo, flo, glo, hi, fhi, ghi, tol)
             evals += e
-            # a root leaves |F| below half the larger end's (an end may already sit on the root, within
-            # rounding); a pole makes it grow, a jump (sign, atan2's cut) keeps it
-            if abs(fr) <= 0.5 * max(abs(flo), abs(fhi)):
+            # a root leaves |F| below half the smaller end's, or tiny beside the ray's |F| (an end may already
+            # sit on the root, within rounding: pieces steered to a candidate put one there); a pole makes it
+            # grow, a jump (sign, atan2's cut) keeps it
+            if abs(fr) <= 0.5 * min(abs(flo), abs(fhi)) or abs(fr) <= TOUCH_SCALE * scale:
                 return HIT, r, rx, ry, rz, evals
             return EMPTY, math.inf, math.nan, math.nan, math.nan, evals  # a pole or a jump
     if fm == 0.0:
@@ -136,6 +138,16 @@ def candidate(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol):
     fl = at(surface, ox, oy, oz, dx, dy, dz, max(u, r - 2.0 * tol), p)[0]
     fr = at(surface, ox, oy, oz, dx, dy, dz, min(v, r + 2.0 * tol), p)[0]
     return r, (fl < 0.0) != (fr < 0.0), evals + 2
+
+
+@_jit
+def _safe(surface, ox, oy, oz, dx, dy, dz, p, u, b, tol):
+    """The safe path over [u, b], where a proof ran out of work: dense robust steps (1/DENSE_STEPS of it), with
+    the robust marcher's dip detection; (UNPROVEN_HIT or UNPROVEN_EMPTY, t, ∇F, point evals)."""
+    step = max(tol, (b - u) / DENSE_STEPS)
+    t, gx, gy, gz, e = _robust(surface, ox, oy, oz, dx, dy, dz, p, u, b, min(tol, step), step, tol, 1 << 30)
+    kind = UNPROVEN_HIT if t < math.inf else UNPROVEN_EMPTY
+    return kind, t, gx, gy, gz, e
 
 
 @_jit(inline="always")
@@ -165,10 +177,7 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
         n -= 1
         u, v = seg_a[n], seg_b[n]
         if interval_evals >= budget:
-            # -- the safe path: dense robust steps over what is left of the stretch
-            step = max(tol, (b - u) / DENSE_STEPS)
-            t, gx, gy, gz, e = _robust(surface, ox, oy, oz, dx, dy, dz, p, u, b, min(tol, step), step, tol, 1 << 30)
-            kind = UNPROVEN_HIT if t < math.inf else UNPROVEN_EMPTY
+            kind, t, gx, gy, gz, e = _safe(surface, ox, oy, oz, dx, dy, dz, p, u, b, tol)
             return kind, t, gx, gy, gz, point_evals + e, interval_evals, u
         flo, fhi, slo, shi = bound(slope, ox, oy, oz, dx, dy, dz, p, u, v, seg_c[n], out)
         interval_evals += 1
@@ -217,7 +226,10 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
             r, crossing, e = candidate(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol)
             point_evals += e
         if n + 3 > STACK:
-            continue  # cannot happen for tol above 2^-60 of the stretch; never overflow
+            # every piece waiting lies beyond this one: the safe path answers from here (a piece dropped
+            # here would be a silent miss; poor bounds, as a fourier term's Lipschitz ones, can get here)
+            kind, t, gx, gy, gz, e = _safe(surface, ox, oy, oz, dx, dy, dz, p, u, b, tol)
+            return kind, t, gx, gy, gz, point_evals + e, interval_evals, u
         if u < r < v:
             h = 0.25 * (v - u) if crossing else min(4.0 * tol, 0.25 * (v - u))
             lo, hi = max(u, r - h), min(v, r + h)

@@ -1,8 +1,8 @@
 """One surface suite run against every marcher, as Fidget runs one suite on each evaluator.
 
-The methods that claim the exact first hit (METHODS: the polynomial path,
-robust marching with `set polynomial=0`, certified marching; the never-miss
-default joins them when it lands) are held to the README's claims on every
+The methods that claim the exact first hit (METHODS: the polynomial path
+with the default's never-miss fallback, robust and certified marching with
+`set polynomial=0`) are held to the README's claims on every
 case here — quadrics and a torus in closed form from three views, thin
 shells, thin tori and the double root, singular equations (domain edges,
 poles, branch cuts, even-multiplicity roots, overflow), unbounded scenes and
@@ -44,16 +44,17 @@ from helpers.exact import (
 
 import fsurf
 from fsurf.app.tiles import windows
+from fsurf.march import skip
 from fsurf.render import render_scene
 from fsurf.scene import scene_from_text
 
 # each method that claims the exact first hit, as render() keywords
 METHODS = {
-    "polynomial": dict(method="robust"),
+    "polynomial": dict(method="certified"),  # the default: the exact solver, its fallback rays marched certified
     "robust": dict(method="robust", settings={"polynomial": 0}),
-    "certified": dict(method="certified"),
+    "certified": dict(method="certified", settings={"polynomial": 0}),  # the never-miss marcher itself
 }
-MARCHED = ("robust", "certified")  # for surfaces that are not polynomials the polynomial path is robust marching
+MARCHED = ("robust", "certified")  # for surfaces that are not polynomials the polynomial path is certified marching
 POLYNOMIAL_CLAIM = 1e-13  # × the scene size: the README's "exact to rounding (1e-13 of the scene size)"
 MARCHED_CLAIM = 2.0  # × tol: a bracket refined to tol
 # × tol: certified calls a root without a sign change a touch where |F| ≤ 4·tol·|∇F·d| within a segment
@@ -94,7 +95,7 @@ def depth_claim(method: str, r, touch: bool = False) -> float:
     tol = r.scene.march_settings().tol
     if method == "polynomial" and r.stats.get("polynomial_fallback_fraction") == 0.0:
         return POLYNOMIAL_CLAIM * r.scene.size()  # no ray was handed to the marcher
-    if method == "certified" and touch:
+    if method in ("certified", "polynomial") and touch:  # (the polynomial's fallback rays are marched certified)
         return TOUCH_CLAIM * tol
     return MARCHED_CLAIM * tol
 
@@ -342,7 +343,9 @@ def isolated(mask: np.ndarray) -> int:
 
 @pytest.mark.parametrize("method", METHODS)
 def test_grazing_rays_make_no_speckle(method):
-    """At 256² robust marching runs the empty-space pre-pass too."""
+    """At 256² robust marching runs the empty-space pre-pass too (once compiled: a machine's first render
+    goes without it)."""
+    skip.ENTRY.load()
     r = fsurf.render(
         "x^2 + y^2 + z^2 = 1", width=256, height=256, bounds=BOX, eye=(0.3, 0.2, 3.5), fov=45, **METHODS[method]
     )
@@ -391,8 +394,9 @@ def test_tiles_and_windows_of_any_size_are_the_whole_image(method, aa):
 
 
 def test_windows_of_a_skipped_image_are_the_whole_image():
-    """From 256² robust marching bounds blocks of rays first (certified always does, above): a window's
-    blocks must be the whole image's."""
+    """From 256² robust marching bounds blocks of rays first (certified shares its tiles' cells, above): a
+    window's blocks must be the whole image's."""
+    skip.ENTRY.load()  # (a machine's first render goes without it)
     scene = scene_for("robust", "260x256", 1)
     whole = render_scene(scene)
     assert whole.stats["skip_empty"]

@@ -8,12 +8,12 @@ from fsurf.march import skip
 from fsurf.render import trace_ray
 
 CASES = {
-    "robust, skipping": ("sin(x) sin(y) sin(z) = -0.1", 256),  # 256²: the pre-pass narrows each ray
-    "robust": ("(x^2 + y^2 + z^2 - 1)^2 = 0; set polynomial=0; bounds -2:2", 48),  # dips: a double root
-    "domain edge": ("sqrt(1 - x^2 - y^2) = z; bounds -1.5:1.5", 48),
+    "robust, skipping": ("sin(x) sin(y) sin(z) = -0.1; method robust", 256),  # 256²: the pre-pass narrows each ray
+    "robust": ("(x^2 + y^2 + z^2 - 1)^2 = 0; set polynomial=0; bounds -2:2; method robust", 48),  # dips: double root
+    "domain edge": ("sqrt(1 - x^2 - y^2) = z; bounds -1.5:1.5; method robust", 48),
     "monotone": ("sin(x) sin(y) sin(z) = -0.1; method monotone", 48),
     "newton": ("sin(x) sin(y) sin(z) = -0.1; method newton", 48),
-    "unbounded": ("sin(x) sin(y) sin(z) = -0.1; bounds none", 48),
+    "unbounded": ("sin(x) sin(y) sin(z) = -0.1; bounds none; method robust", 48),
 }
 
 

@@ -23,7 +23,7 @@ S = 4 * math.sqrt(3)  # VIEW's scene size: the box diagonal
 METHODS = {
     "polynomial": dict(method="robust"),
     "robust": dict(method="robust", settings={"polynomial": 0}),
-    "certified": dict(method="certified"),
+    "certified": dict(method="certified", settings={"polynomial": 0}),
     "monotone": dict(method="monotone"),
     "newton": dict(method="newton", settings={"max_steps": 1000}),  # every miss iterates to max_steps
 }

@@ -1,4 +1,4 @@
-"""Empty-space skipping (fsurf.skip): the default marcher gives the same picture with it on and
+"""Empty-space skipping (fsurf.skip): the robust marcher gives the same picture with it on and
 off, fewer evaluations with it on, and no surface is ever skipped, however small or thin.
 
 By default it runs only where it pays (`skip.pays_off`: a fourier() term, or a big image); these
@@ -20,6 +20,7 @@ from fsurf.render import render_scene
 from fsurf.scene import scene_from_text
 
 SIZE = 64
+render = functools.partial(fsurf.render, method="robust")  # the marcher the pre-pass serves (certified shares cells)
 PAYS_OFF = skip.pays_off  # the real rule, before the fixture below forces skipping everywhere
 
 
@@ -35,19 +36,17 @@ def test_a_machines_first_render_goes_without_compiling_the_pre_pass(monkeypatch
 
     sample_to_file("x^2 + y^2 + z^2 - 1", 12, tmp_path / "ball.npz", bounds=(-1.5, 1.5))
     fourier = f'fourier("{tmp_path / "ball.npz"}") = 0'
-    assert fsurf.render("sin(x) sin(y) sin(z) = -0.1", width=16, height=16).stats["skip_empty"]
+    assert render("sin(x) sin(y) sin(z) = -0.1", width=16, height=16).stats["skip_empty"]
     monkeypatch.setattr(skip.ENTRY, "cached", lambda: False)  # as on a machine that has not compiled it
-    assert not fsurf.render("sin(x) sin(y) sin(z) = -0.2", width=16, height=16).stats["skip_empty"]
-    assert fsurf.render(fourier, width=16, height=16, bounds=(-1.5, 1.5)).stats["skip_empty"]
+    assert not render("sin(x) sin(y) sin(z) = -0.2", width=16, height=16).stats["skip_empty"]
+    assert render(fourier, width=16, height=16, bounds=(-1.5, 1.5)).stats["skip_empty"]
 
 
 @functools.cache
 def on_and_off(equation: str, bounds=(-2.0, 2.0), eye=(4.0, 3.0, 5.0), size=SIZE):
     """The same render with skip_empty on and off, marched (polynomials too: no exact solver)."""
     renders = [
-        fsurf.render(
-            equation, width=size, height=size, bounds=bounds, eye=eye, settings=dict(skip_empty=on, polynomial=0)
-        )
+        render(equation, width=size, height=size, bounds=bounds, eye=eye, settings=dict(skip_empty=on, polynomial=0))
         for on in (1, 0)
     ]
     return tuple(renders)
@@ -151,14 +150,14 @@ def test_starts_and_ends_never_cut_into_the_surface():
     assert (evals > 0).all() and evals.mean() < 1.0
 
 
-def test_only_the_default_marcher_skips_and_the_switch_turns_it_off():
+def test_only_the_robust_marcher_skips_and_the_switch_turns_it_off():
     eggcrate = "sin(x) sin(y) sin(z) = -0.1"
     for method in ("newton", "monotone"):
-        r = fsurf.render(eggcrate, width=16, height=16, method=method)
+        r = render(eggcrate, width=16, height=16, method=method)
         assert not r.stats["skip_empty"]
-    r = fsurf.render(eggcrate + "; set skip_empty=0", width=16, height=16)
+    r = render(eggcrate + "; set skip_empty=0", width=16, height=16)
     assert not r.stats["skip_empty"] and "interval_evals_per_ray_mean" not in r.stats
-    assert fsurf.render(eggcrate, width=16, height=16).stats["skip_empty"]
+    assert render(eggcrate, width=16, height=16).stats["skip_empty"]
 
 
 def test_unbounded_scene():
@@ -171,7 +170,7 @@ def test_unbounded_scene():
 @pytest.mark.parametrize("aa", [1, 2])
 def test_a_tile_is_the_whole_image_pixel_for_pixel(aa):
     """Blocks follow the whole image's grid, so a window's partial blocks skip what the whole one does."""
-    scene = scene_from_text(f"sin(x) sin(y) sin(z) = -0.1\nsize 80x56\naa {aa}")
+    scene = scene_from_text(f"sin(x) sin(y) sin(z) = -0.1\nsize 80x56\naa {aa}\nmethod robust")
     whole = render_scene(scene)
     assert whole.stats["skip_empty"]
     x0, y0, x1, y1 = window = (13, 7, 50, 41)
@@ -182,10 +181,10 @@ def test_a_tile_is_the_whole_image_pixel_for_pixel(aa):
 
 def test_by_default_it_runs_only_where_it_pays(monkeypatch, tmp_path):
     monkeypatch.setattr(skip, "pays_off", PAYS_OFF)
-    eggcrate = fsurf.render("sin(x) sin(y) sin(z) = -0.1", width=16, height=16)
+    eggcrate = render("sin(x) sin(y) sin(z) = -0.1", width=16, height=16)
     assert not eggcrate.stats["skip_empty"]
     assert PAYS_OFF(eggcrate.kernel.expr, 256 * 256) and not PAYS_OFF(eggcrate.kernel.expr, 128 * 128)
     data, box = sample("x^2 + y^2 + z^2 - 1", 8, bounds=(-1.5, 1.5))
     files.save(tmp_path / "ball.npz", data, box, False)
-    r = fsurf.render(f'fourier("{tmp_path / "ball.npz"}") - 0.1 x = 0', width=16, height=16, bounds=(-1.5, 1.5))
+    r = render(f'fourier("{tmp_path / "ball.npz"}") - 0.1 x = 0', width=16, height=16, bounds=(-1.5, 1.5))
     assert r.stats["skip_empty"] and r.stats["interval_evals_per_ray_mean"] > 0
