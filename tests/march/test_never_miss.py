@@ -259,6 +259,7 @@ def test_interval_sincos_holds_the_exact_range():
         centre = rng.normal() * 10.0 ** rng.integers(-3, 6)
         half = 10.0 ** rng.uniform(-17, 0.7)
         lo, hi = centre - half, centre + half
+        half = 0.5 * (hi - lo)  # as rounded
         (slo, shi), (clo, chi) = pruned.isincos((lo, hi))
         for x in (lo, hi, *rng.uniform(lo, hi, 3)):
             s, c = mpmath.sin(mpmath.mpf(x)), mpmath.cos(mpmath.mpf(x))

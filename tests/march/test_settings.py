@@ -130,7 +130,7 @@ def test_max_steps_is_the_certified_budget():
     small one runs out, dense stepping answers and the pixel is counted unproven, and no hit is lost
     (that none is missed is test_certified's)."""
     c = THIN["double root"]
-    r = render(c.equation, "certified", dict(width=48, height=48, bounds=c.box, eye=c.eye), max_steps=200)
+    r = render(c.equation, "certified", dict(width=48, height=48, bounds=c.box, eye=c.eye), max_steps=10)
     roomy = render(c.equation, "certified", dict(width=48, height=48, bounds=c.box, eye=c.eye))
     assert r.stats["unproven_fraction"] > 0.0 and roomy.stats["unproven_fraction"] == 0.0
     assert r.hit.sum() >= roomy.hit.sum()
