@@ -716,6 +716,8 @@ def _fourier_hash() -> str:
 
 def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> Generated:
     """The value and slope kernels' source for F = `expr`."""
+    from fsurf.kernels.surface import comment
+
     exprs, calls = fourier_spec.extract([expr], parameters)  # the point kernel's calls, in its order
     built = NodeList(tuple(parameters), calls)
     root = built.node(exprs[0])
@@ -731,8 +733,8 @@ def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     box = "    x, y, z = (xlo, xhi), (ylo, yhi), (zlo, zhi)"
     lines = [
         "# fsurf pruned interval kernels: generated, do not edit.",
-        f"# equation:   {equation or expr}",
-        f"# F(x, y, z): {sympy.sstr(expr)}",
+        *comment("equation", equation or sympy.sstr(expr)),  # user text: only ever as comment lines
+        *comment("F(x, y, z)", sympy.sstr(expr)),
         f"# choices:    {built.choices} (min/max/abs nodes: 0 undecided, 1 first operand / argument >= 0, "
         "2 second / <= 0)",
         f"# inclusion functions: fsurf/kernels/inclusion.py {inclusion.SOURCE_HASH}, fsurf/kernels/pruned.py "
