@@ -1,6 +1,6 @@
 """hard scenes → each method's missed first hits against a dense reference march, and its march time, side by side.
 
-`python -m bench.hard_scenes [--size N] [--repeats N] [--scenes a,b] [--quick]`
+`python -m bench.hard_scenes [--size N] [--repeats N] [--scenes a,b] [--quick] [--timing]`
 
 The scenes where marching goes wrong: gyroid lattices cut by a sphere or a
 box (thin walls at 20-30 periods across the scene), a CSG difference (a
@@ -333,6 +333,43 @@ def table(rows: list[Row], infos: dict, pixels: int, repeats: int) -> str:
     return "\n".join(lines)
 
 
+TIMED = {
+    "lattice in a sphere 512²": (
+        SCENES[0].equation,
+        dict(width=512, height=512, bounds=(-1, 1), eye=(0, 0, 3.2), fov=36),
+    ),
+    "bounded eggcrate 500²": (
+        "sin(x) sin(y) sin(z) = -0.1",
+        dict(width=500, height=500, bounds=(-5, 5), eye=(12, 9, 15)),
+    ),
+}
+
+
+def timing(repeats: int = 3, methods=("robust", "certified")) -> str:
+    """The issue's timed scenes at its sizes, each method in turns after a warm-up, on 2 threads then 1:
+    medians of march and march + shade seconds (no reference: at these sizes it takes minutes)."""
+    import numba
+
+    lines = ["| scene | method | threads | march s | march + shade s |", "| --- | --- | ---: | ---: | ---: |"]
+    most = numba.get_num_threads()
+    for name, (text, view) in TIMED.items():
+        for threads in sorted({most, 1}, reverse=True):
+            numba.set_num_threads(threads)
+            times = {m: [] for m in methods}
+            for m in methods:
+                fsurf.render(text, method=m, **view)  # warm-up
+            for k in range(repeats):
+                for m in methods if k % 2 else tuple(reversed(methods)):
+                    s = fsurf.render(text, method=m, **view).stats
+                    times[m].append((s["march_s"], s["march_s"] + s["shade_s"]))
+            for m, v in times.items():
+                march = statistics.median(x[0] for x in v)
+                both = statistics.median(x[1] for x in v)
+                lines.append(f"| {name} | {m} | {threads} | {march:.3f} | {both:.3f} |")
+        numba.set_num_threads(most)
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.hard_scenes", description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=256)
@@ -340,7 +377,13 @@ def main(argv=None) -> int:
     parser.add_argument("--scenes", default="", help="comma-separated words of scene names to run (default: all)")
     parser.add_argument("--methods", default="robust,robust p0,old certified,certified,certified p0")
     parser.add_argument("--quick", action="store_true", help="64², 1 repeat")
+    parser.add_argument("--timing", action="store_true", help="only the issue's timed scenes at 512² and 500²")
     args = parser.parse_args(argv)
+    if args.timing:
+        print(f"load average {' '.join(f'{v:.1f}' for v in os.getloadavg())} before")
+        print(timing(args.repeats))
+        print(f"load average {' '.join(f'{v:.1f}' for v in os.getloadavg())} after")
+        return 0
     pixels, repeats = (64, 1) if args.quick else (args.size, args.repeats)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     words = [w.strip().lower() for w in args.scenes.split(",") if w.strip()]
