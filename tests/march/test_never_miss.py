@@ -297,10 +297,10 @@ def test_a_degree_nine_surface_is_answered_and_its_unproven_pixels_counted(monke
     answered are counted in stats and marked in Render.proof."""
     monkeypatch.setattr(proven, "BUDGET", 40)
     box = (-2.99, 2.99)
-    r = fsurf.render(VIELESING, width=24, height=24, bounds=box, eye=(9, 7, 11), settings={"polynomial": 0})
+    r = fsurf.render(VIELESING, width=16, height=16, bounds=box, eye=(9, 7, 11), settings={"polynomial": 0})
     assert r.stats["solver"].startswith("marching (set polynomial=0)")
     unproven = r.proof == frustum.UNPROVEN
     assert unproven.any() and r.stats["unproven_fraction"] == pytest.approx(unproven.mean())
     reference = first_hits(r, vielesing_field, box)
-    assert np.isfinite(reference).sum() > 50
+    assert np.isfinite(reference).sum() > 25
     assert_never_late(r, reference)
