@@ -147,14 +147,21 @@ def test_sharing_cells_changes_no_answer():
     assert on.stats["interval_evals_per_ray_mean"] < off.stats["interval_evals_per_ray_mean"]
 
 
-def test_a_proof_out_of_budget_still_answers_and_says_so(monkeypatch):
+def test_a_proof_out_of_budget_still_answers_and_says_so(monkeypatch, tmp_path):
     """With almost no interval evaluations allowed, rays fall to dense stepping: they are marked unproven
-    and counted, and none that the reference hits is reported as a miss."""
+    and counted (in stats, Render.proof and the EXR's `unproven` channel), and none that the reference
+    hits is reported as a miss."""
+    from fsurf import image
+
     monkeypatch.setattr(proven, "BUDGET", 1)
     r = fsurf.render(LATTICE, width=32, height=32, **LATTICE_VIEW)
     reference = first_hits(r, lattice_field, (-1, 1), step=1e-4)
     unproven = r.proof == frustum.UNPROVEN
-    assert unproven.any() and r.stats["unproven_fraction"] == pytest.approx(unproven.mean())
+    assert unproven.any() and not unproven.all()
+    assert r.stats["unproven_fraction"] == pytest.approx(unproven.mean())
+    r.save(tmp_path / "budget.exr")
+    saved = image.read(tmp_path / "budget.exr")
+    np.testing.assert_array_equal(saved.pixels[..., saved.channels.index("unproven")], unproven.astype(np.float32))
     assert not (np.isfinite(reference) & ~r.hit).any()
     assert_never_late(r, reference)
 
