@@ -48,6 +48,7 @@ def test_a_first_compile_is_announced_once(monkeypatch):
 def test_an_entry_knows_whether_the_cache_holds_it(tmp_path, monkeypatch):
     monkeypatch.setenv("FSURF_CACHE_DIR", str(tmp_path))
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(jitcache, "ENTRIES", dict(jitcache.ENTRIES))  # fsurf's own list stays fsurf's (warmup)
     entry = jitcache.Entry("test doubler", _double, _signature, estimate_s=3.0)
     assert not entry.cached() and entry.expected_s() == 3.0
     x, out = np.arange(5.0), np.empty(5)
