@@ -43,6 +43,8 @@ COMPILED_MODULES = (
     "fourier/evaluate.py",
     "march/rays.py",
     "march/robust.py",
+    "march/lanes.py",
+    "march/packets.py",
     "march/skip.py",
     "march/certified.py",
     "march/roots.py",

@@ -13,6 +13,8 @@ from numba import types
 SURFACE_SIGNATURE = "UniTuple(float64, 4)(float64, float64, float64, float64[::1])"
 # interval(xlo, xhi, ylo, yhi, zlo, zhi, p) -> bounds of F, dF/dx, dF/dy, dF/dz over the box
 INTERVAL_SIGNATURE = "UniTuple(float64, 8)(float64, float64, float64, float64, float64, float64, float64[::1])"
+# surface_packet(xs, ys, zs, p, f, fx, fy, fz): F, dF/dx, dF/dy, dF/dz at every point of a packet, written into f, ...
+PACKET_SIGNATURE = "void(" + ", ".join(["float64[::1]"] * 8) + ")"
 # along_ray(bx, by, bz, dx, dy, dz, p, c) -> sum of |terms|; c[k] = coefficient of s^k of F(b + s d)
 ALONG_SIGNATURE = "float64(float64, float64, float64, float64, float64, float64, float64[::1], float64[::1])"
 
@@ -21,3 +23,5 @@ surface_type = types.FunctionType(
 )
 interval_type = types.FunctionType(types.UniTuple(types.float64, 8)(*([types.float64] * 6), types.float64[::1]))
 along_type = types.FunctionType(types.float64(*([types.float64] * 6), types.float64[::1], types.float64[::1]))
+packet_signature = types.void(*[types.float64[::1]] * 8)
+packet_type = types.FunctionType(packet_signature)
