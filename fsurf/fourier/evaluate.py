@@ -310,13 +310,3 @@ def evaluate_points(p, off, points, out):
         out[n, 1] = fx
         out[n, 2] = fy
         out[n, 3] = fz
-
-
-@_jit
-def fourier_packet(p, off, xs, ys, zs):
-    """(f, ∂f/∂x, ∂f/∂y, ∂f/∂z) of the block at p[off:] at every point of a packet, as four new arrays."""
-    n = xs.size
-    f, fx, fy, fz = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    for i in range(n):
-        f[i], fx[i], fy[i], fz[i] = fourier_eval(p, off, xs[i], ys[i], zs[i])
-    return f, fx, fy, fz

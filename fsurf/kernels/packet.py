@@ -18,7 +18,7 @@ so F and ∇F are the same expressions. Functions vecmath lacks (tan, asin,
 acos, sinh, cosh, asinh, acosh, atanh) stay `math.*` calls in the loop: it is
 still correct, but LLVM no longer vectorises it (`SCALAR_FUNCTIONS`; the
 header says so). Fourier terms are evaluated over the whole packet first by
-fsurf.fourier.evaluate.fourier_packet (vectorised sums and splines), and the
+fsurf.kernels.fourier_packet (vectorised sums; splines point by point), and the
 loop reads their values.
 
 Every packet kernel has one numba signature, `PACKET_SIGNATURE`, so the
@@ -45,6 +45,7 @@ import sympy
 
 from fsurf.kernels import surface
 from fsurf.kernels.cache import digest, load_generated
+from fsurf.kernels.fourier_packet import SOURCE_HASH as FOURIER_HASH
 from fsurf.kernels.signatures import packet_signature
 from fsurf.kernels.surface import (
     FUNCTIONS,
@@ -122,7 +123,9 @@ def point_parts(expr: sympy.Expr, parameters: tuple[str, ...]) -> PointParts:
         printer.names[symbol] = str(symbol)
     returns = [printer.expr(v) for v in results]
     helpers = tuple(sorted(printer.helpers))
-    return PointParts(calls, temps, results, names, evaluations, body, returns, helpers, count_operations(temps, results))
+    return PointParts(
+        calls, temps, results, names, evaluations, body, returns, helpers, count_operations(temps, results)
+    )
 
 
 def point_function(parts: PointParts, parameters: tuple[str, ...], decorator: str, name: str) -> list[str]:
@@ -304,7 +307,14 @@ def generate_packet(
             for line in comment("fourier", f"{call.names[0]} = {call.spec.text()}, its data at p[int(p[{slot}])]")
         ],
         f"# vecmath:    fsurf.kernels.vecmath {vecmath_hash()}",
-        *([f"# evaluator:  fsurf.fourier.evaluate {surface._evaluator_hash()}"] if parts.calls else []),
+        *(
+            [
+                f"# evaluator:  fsurf.fourier.evaluate {surface._evaluator_hash()},"
+                f" fsurf.kernels.fourier_packet {FOURIER_HASH}"
+            ]
+            if parts.calls
+            else []
+        ),
         f"# operations: {parts.operations} (F and gradient, after cse; the point kernel's)",
         "# vector loop: "
         + (f"does not vectorise: {', '.join(scalar)} stay libm calls" if scalar else "straight-line, no call"),
@@ -316,7 +326,14 @@ def generate_packet(
         "import numpy as np",
         "from numba import njit",
         "",
-        *(["from fsurf.fourier.evaluate import fourier_eval, fourier_packet"] if parts.calls else []),
+        *(
+            [
+                "from fsurf.fourier.evaluate import fourier_eval",
+                "from fsurf.kernels.fourier_packet import fourier_packet",
+            ]
+            if parts.calls
+            else []
+        ),
         "from fsurf.kernels import vecmath as vm",
         "",
         "",
@@ -453,4 +470,3 @@ def compile_in_background(expr: sympy.Expr, parameters: tuple[str, ...] = (), eq
 def packet_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> str:
     """The generated packet source for F = `expr` (what `--show-code packet` prints)."""
     return _generated(expr, tuple(parameters), equation).source
-

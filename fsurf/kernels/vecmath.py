@@ -63,11 +63,11 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-_jit = njit(forceinline=True, error_model="numpy", cache=True)
+_jit = njit(forceinline=True, error_model="numpy")
 # For the functions whose every a*b + c may be fused to an FMA without harm: polynomials, and sums
 # whose products are exact. The error-free transformations (two-sum, two-prod, the truncated heads
 # of pow's logarithm) stay strict: a fused product there would break them.
-_jit_contract = njit(forceinline=True, error_model="numpy", fastmath={"contract"}, cache=True)
+_jit_contract = njit(forceinline=True, error_model="numpy", fastmath={"contract"})
 
 INF = math.inf
 

@@ -32,7 +32,7 @@ import numba
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import compile_parallel
+from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
 from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, box_array, clip, finite
@@ -45,7 +45,7 @@ _jit = functools.partial(njit, nogil=True, error_model="numpy")
 
 # What a lane's next sample is for
 _FIRST, _STEP, _JUMP, _DIP, _TOUCH, _REFINE, _REFINE_END = range(7)
-_RUNNING, _HIT, _MISS = 0, 1, 2
+_RUNNING, _HIT, _MISS, _RAN_OUT = 0, 1, 2, 3  # _RAN_OUT: a miss whose max_steps ran out first (`exhausted`)
 
 # A lane's state, one row of a (LANES, FIELDS) array:
 # the march (where it stands, its previous sample, the pole it approaches, its evaluations, its end, its ray),
@@ -78,12 +78,13 @@ def _next_t(s, k, min_step, max_step):
 
 @_jit(inline="always")
 def _step(s, k, min_step, max_step, max_steps):
-    """March on from the state: the next forward sample, or a miss when the steps or the segment ran out."""
+    """March on from the state: the next forward sample, or a miss when the segment ran out (_MISS) or the
+    steps did first (_RAN_OUT)."""
     if s[k, _EVALS] < max_steps and s[k, _T] < s[k, _T1]:
         s[k, _TN] = _next_t(s, k, min_step, max_step)
         s[k, _MODE] = _STEP
         return _RUNNING, s[k, _TN]
-    return _MISS, 0.0
+    return (_RAN_OUT if s[k, _T] < s[k, _T1] else _MISS), 0.0
 
 
 @_jit(inline="always")
@@ -96,7 +97,14 @@ def _hit(s, k, t, gx, gy, gz):
 def _take_step(s, k, min_step, max_step, max_steps):
     """The plain end of an examination: the forward sample becomes the state, the state the previous sample."""
     s[k, _FP], s[k, _GP] = s[k, _F], s[k, _G]
-    s[k, _T], s[k, _F], s[k, _GX], s[k, _GY], s[k, _GZ], s[k, _G] = s[k, _TN], s[k, _FN], s[k, _NX], s[k, _NY], s[k, _NZ], s[k, _GN]
+    s[k, _T], s[k, _F], s[k, _GX], s[k, _GY], s[k, _GZ], s[k, _G] = (
+        s[k, _TN],
+        s[k, _FN],
+        s[k, _NX],
+        s[k, _NY],
+        s[k, _NZ],
+        s[k, _GN],
+    )
     s[k, _OK] = s[k, _OKN]
     return _step(s, k, min_step, max_step, max_steps)
 
@@ -173,6 +181,12 @@ def _examine(surface, ox, oy, oz, dx, dy, dz, p, s, k, min_step, max_step, tol, 
             s[k, _STAGE] = s[k, _ITER] = 0.0
             s[k, _MODE] = _DIP
             return _RUNNING, 0.5 * (t + tb)
+        if f * g < 0.0 and fb * gb < 0.0 and abs(fb) > abs(f):  # a bump or a pole between: march it finer
+            finer = max(min_step, (tb - t) / 8.0)
+            pole, creep = s[k, _POLE], s[k, _CREEP]
+            if finer < (creep if t < pole else max_step) and tb - t > 8.0 * tol:
+                s[k, _POLE], s[k, _CREEP] = (max(pole, tb) if t < pole else tb), finer
+                return _step(s, k, min_step, max_step, max_steps)
     return _take_step(s, k, min_step, max_step, max_steps)
 
 
@@ -266,7 +280,8 @@ def _after(surface, ox, oy, oz, dx, dy, dz, p, s, k, tq, fq, qx, qy, qz, gq, min
 @_jit(inline="always")
 def _plain(s, k, fn, gn):
     """Whether a forward sample needs nothing but a step: as defined as the state, and if defined, of the same
-    sign, not zero, and no dip (|F| heading towards zero before it and away from zero at it)."""
+    sign, not zero, no dip (|F| heading towards zero before it and away from zero at it), and not heading
+    towards zero at both yet further from it at the second (a bump or a pole, which _examine marches finer)."""
     okn = finite(fn)
     ok = s[k, _OK] != 0.0
     if ok != okn:
@@ -274,11 +289,14 @@ def _plain(s, k, fn, gn):
     if not ok:
         return True
     f, g = s[k, _F], s[k, _G]
-    return fn != 0.0 and (f < 0.0) == (fn < 0.0) and not ((f < 0.0) == (g > 0.0) and (fn < 0.0) == (gn < 0.0))
+    if fn == 0.0 or (f < 0.0) != (fn < 0.0) or ((f < 0.0) == (g > 0.0) and (fn < 0.0) == (gn < 0.0)):
+        return False
+    return not (f * g < 0.0 and fn * gn < 0.0 and abs(fn) > abs(f))
 
 
 @_jit
-def _take(origins, directions, starts, ends, box, max_distance, i, last, lane, state, k, t_out, grad_out, evals_out):
+def _take(origins, directions, starts, ends, box, max_distance, i, last, lane, state, k, t_out, grad_out, evals_out,
+          exhausted):  # fmt: skip
     """Put the next ray from i on (before `last`) whose segment is not empty in lane k; rays that miss the box
     are written as misses on the way. Returns (the ray after it, whether one was put in)."""
     while i < last:
@@ -293,13 +311,14 @@ def _take(origins, directions, starts, ends, box, max_distance, i, last, lane, s
         t_out[i] = math.inf
         grad_out[i, 0] = grad_out[i, 1] = grad_out[i, 2] = math.nan
         evals_out[i] = 0
+        exhausted[i] = False
         i += 1
     return i, False
 
 
 @_jit
 def _march_block(surface, packet, origins, directions, starts, ends, box, p, settings, first, last,
-                 t_out, grad_out, evals_out):  # fmt: skip
+                 t_out, grad_out, evals_out, exhausted):  # fmt: skip
     """Rays first … last−1, LANES at a time: one packet call samples every lane, then each lane's state moves
     on; a lane whose ray is done writes its answer and takes the next ray."""
     min_step, max_step, tol = settings[0], settings[1], settings[2]
@@ -312,7 +331,7 @@ def _march_block(surface, packet, origins, directions, starts, ends, box, p, set
     n, i = 0, first
     while n < LANES:
         i, taken = _take(origins, directions, starts, ends, box, max_distance, i, last, lane, state, n,
-                         t_out, grad_out, evals_out)  # fmt: skip
+                         t_out, grad_out, evals_out, exhausted)  # fmt: skip
         if not taken:
             break
         n += 1
@@ -338,8 +357,9 @@ def _march_block(surface, packet, origins, directions, starts, ends, box, p, set
             grad_out[r, 1] = s[k, _HY] if hit else math.nan
             grad_out[r, 2] = s[k, _HZ] if hit else math.nan
             evals_out[r] = int(s[k, _EVALS])
+            exhausted[r] = status == _RAN_OUT
             i, taken = _take(origins, directions, starts, ends, box, max_distance, i, last, lane, state, k,
-                             t_out, grad_out, evals_out)  # fmt: skip
+                             t_out, grad_out, evals_out, exhausted)  # fmt: skip
             if not taken:
                 n -= 1
                 if k != n:
@@ -350,22 +370,27 @@ def _march_block(surface, packet, origins, directions, starts, ends, box, p, set
 
 
 def _march_packets(surface, packet, origins, directions, starts, ends, box, params, settings, block, t_out,
-                   grad_out, evals_out):  # fmt: skip
+                   grad_out, evals_out, exhausted):  # fmt: skip
     n = origins.shape[0]
     for b in prange((n + block - 1) // block):
         _march_block(surface, packet, origins, directions, starts, ends, box, params, settings,
-                     b * block, min(n, (b + 1) * block), t_out, grad_out, evals_out)  # fmt: skip
+                     b * block, min(n, (b + 1) * block), t_out, grad_out, evals_out, exhausted)  # fmt: skip
 
 
-@functools.cache
+def _signature():
+    f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
+    return types.void(
+        surface_type, packet_type, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, types.int64,
+        f8_1d, f8_2d, types.int64[::1], types.boolean[::1],
+    )  # fmt: skip
+
+
+ENTRY = Entry("packet marcher", _march_packets, _signature, estimate_s=12.0)
+
+
 def load() -> Callable:
     """The parallel entry point, compiled (or loaded from numba's cache) on first use."""
-    f8_2d, f8_1d = types.float64[:, ::1], types.float64[::1]
-    signature = types.void(
-        surface_type, packet_type, f8_2d, f8_2d, f8_1d, f8_1d, f8_1d, f8_1d, f8_1d, types.int64,
-        f8_1d, f8_2d, types.int64[::1],
-    )  # fmt: skip
-    return compile_parallel(signature, _march_packets)
+    return ENTRY.load()
 
 
 def march(
@@ -388,6 +413,7 @@ def march(
     rays = RayBatch(origins, directions)
     n = rays.n
     t, grad, evals = rays.empty(), rays.empty(3), rays.empty(dtype=np.int64)
+    exhausted = rays.empty(dtype=np.bool_)
     box = box_array(bounds)
     p = np.ascontiguousarray(params, dtype=np.float64)
     s = settings.array()
@@ -400,7 +426,8 @@ def march(
     numba.set_parallel_chunksize(CHUNK_BLOCKS)
     try:
         for c in rays.chunks(progress):
-            entry(surface, packet, o[c], d[c], starts[c], ends[c], box, p, s, BLOCK, t[c], grad[c], evals[c])
+            entry(surface, packet, o[c], d[c], starts[c], ends[c], box, p, s, BLOCK, t[c], grad[c], evals[c],
+                  exhausted[c])  # fmt: skip
     finally:
         numba.set_parallel_chunksize(previous)
-    return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals))
+    return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals), exhausted=rays.shaped(exhausted))
