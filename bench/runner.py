@@ -16,7 +16,7 @@ import os
 import time
 from pathlib import Path
 
-PARTS = ("paper", "pareto", "mesh", "latency", "scaling", "skip")
+PARTS = ("paper", "pareto", "mesh", "latency", "scaling", "skip", "kernels")
 MODULES = {
     "paper": "bench.paper_table",
     "pareto": "bench.pareto",
@@ -24,6 +24,7 @@ MODULES = {
     "latency": "bench.latency",
     "scaling": "bench.scaling",
     "skip": "bench.skipping",
+    "kernels": "bench.kernel_costs",
     "stress": "bench.stress",  # not in a default run: `--stress`
     "inputs": "bench.inputs",  # not in a default run (minutes, gigabytes): `--parts inputs`
 }

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 # the modules that define entry points (each registers its ENTRY in fsurf.jitcache.ENTRIES when imported)
 ENTRY_MODULES = (
     "fsurf.march.robust",
+    "fsurf.march.packets",
     "fsurf.march.skip",
     "fsurf.march.certified",
     "fsurf.march.roots",

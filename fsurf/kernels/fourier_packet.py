@@ -14,10 +14,14 @@ The series is real, so its coefficients come in conjugate pairs C₋ₖ = C̄ₖ
 the dense block holds only the half with k_z ≥ 0, the k_z > 0 terms doubled
 (fsurf.fourier.series), and only the real part of the nested sum is formed
 (f = Re Σ_a e_a Σ_b e_b Σ_c C_abc e_c, ∂f/∂x = −Im Σ k_a (…)): each pair is
-summed once. The separable nesting is kept: the innermost sum over c is the
-only one with a product per term; the sums over b and a multiply once per
-row. The sparse block (kept terms) is one product of three table entries
-per term. Splines (a 4 × 4 × 4 gather per point, already 4-wide vectors in
+summed once. The separable nesting is kept: for each (a, b) the sum over c
+is taken four terms at a time in registers and multiplied by e_a e_b at
+once, so the loop over the points updates only f and ∇f. Rows are indexed
+through slices with the loop's own index: an index such as `start + i`
+makes numba test for negative indices, which turns the loads into gathers
+and keeps LLVM from vectorising (6-10× slower here). The sparse block
+(kept terms) is one product of three table rows per term. Splines (a
+4 × 4 × 4 gather per point, 4-wide vectors already in
 fsurf.fourier.evaluate) are evaluated point by point, inlined.
 
 All scratch space is one allocation per call. The results equal
@@ -67,15 +71,15 @@ def _axis(p, off, axis, coords, m, table, start, n, work):
         er[i], ei[i] = 1.0, 0.0
     for k in range(int(max(-k0, k0 + m - 1)) + 1):
         if k0 <= k < k0 + m:
-            row = start + 2 * int(k - k0) * n
+            cr, ci = _row(table, start + 2 * int(k - k0) * n, 0, n), _row(table, start + 2 * int(k - k0) * n, 1, n)
             for i in range(n):
-                table[row + i] = er[i]
-                table[row + n + i] = ei[i]
+                cr[i] = er[i]
+                ci[i] = ei[i]
         if k > 0 and k0 <= -k < k0 + m:
-            row = start + 2 * int(-k - k0) * n
+            cr, ci = _row(table, start + 2 * int(-k - k0) * n, 0, n), _row(table, start + 2 * int(-k - k0) * n, 1, n)
             for i in range(n):
-                table[row + i] = er[i]
-                table[row + n + i] = -ei[i]
+                cr[i] = er[i]
+                ci[i] = -ei[i]
         for i in range(n):
             r, s = er[i], ei[i]
             er[i] = r * c1[i] - s * s1[i]
@@ -87,74 +91,83 @@ def _row(scratch, start, r, n):
     return scratch[start + r * n : start + (r + 1) * n]
 
 
+@_jit(inline="always")
+def _coefficient(p, t, c, mz, za, n):
+    """(re, im, k offset, table row) of the c-th term of a z row; beyond the row's end, a zero term on row 0."""
+    if c < mz:
+        return p[t + 2 * c], p[t + 2 * c + 1], float(c), za + 2 * c * n
+    return 0.0, 0.0, 0.0, za
+
+
 @_jit
 def _dense(p, off, xs, ys, zs, f, fx, fy, fz):
-    """The Hermitian half, nested: Σ_c over the points for each (a, b), then each b row, then each a row."""
+    """The Hermitian half, nested: Σ_a e_a Σ_b e_b Σ_c C_abc e_c, vectorised over the points.
+
+    For each (a, b) the sum over c is taken four terms at a time in
+    registers (a short row is padded with zero terms) and multiplied by
+    e_a e_b at once, so the loop over the points reads table rows and
+    updates f, ∂x, ∂y and ∂z, nothing else.
+    """
     n = xs.size
     mx, my, mz = int(p[off + _SHAPE]), int(p[off + _SHAPE + 1]), int(p[off + _SHAPE + 2])
     kx0, ky0, kz0 = p[off + _AUX], p[off + _AUX + 1], p[off + _AUX + 2]
     ya, za = 2 * mx * n, 2 * (mx + my) * n
-    scratch = np.empty(2 * (mx + my + mz) * n + 10 * n)
-    work = scratch[2 * (mx + my + mz) * n : 2 * (mx + my + mz) * n + 4 * n]  # the accumulators' space, used first
-    _axis(p, off, 0, xs, mx, scratch, 0, n, work)
-    _axis(p, off, 1, ys, my, scratch, ya, n, work)
-    _axis(p, off, 2, zs, mz, scratch, za, n, work)
-    acc = 2 * (mx + my + mz) * n
-    sr, si, kr, ki = (
-        _row(scratch, acc, 0, n),
-        _row(scratch, acc, 1, n),
-        _row(scratch, acc, 2, n),
-        _row(scratch, acc, 3, n),
-    )
-    rr, ri, yr, yi = (
-        _row(scratch, acc, 4, n),
-        _row(scratch, acc, 5, n),
-        _row(scratch, acc, 6, n),
-        _row(scratch, acc, 7, n),
-    )
-    zr, zi = _row(scratch, acc, 8, n), _row(scratch, acc, 9, n)
+    table = np.empty(2 * (mx + my + mz) * n + 4 * n)
+    work = table[2 * (mx + my + mz) * n :]
+    _axis(p, off, 0, xs, mx, table, 0, n, work)
+    _axis(p, off, 1, ys, my, table, ya, n, work)
+    _axis(p, off, 2, zs, mz, table, za, n, work)
     for i in range(n):
         f[i] = fx[i] = fy[i] = fz[i] = 0.0
     t = off + HEADER
     for a in range(mx):
-        for i in range(n):
-            rr[i] = ri[i] = yr[i] = yi[i] = zr[i] = zi[i] = 0.0
-        for b in range(my):
-            for i in range(n):
-                sr[i] = si[i] = kr[i] = ki[i] = 0.0
-            for c in range(mz):
-                cr, ci = p[t], p[t + 1]
-                kc = kz0 + c
-                row = za + 2 * c * n
-                for i in range(n):
-                    er, ei = scratch[row + i], scratch[row + n + i]
-                    tr = cr * er - ci * ei
-                    ti = cr * ei + ci * er
-                    sr[i] += tr
-                    si[i] += ti
-                    kr[i] += kc * tr
-                    ki[i] += kc * ti
-                t += 2
-            kb = ky0 + b
-            row = ya + 2 * b * n
-            for i in range(n):
-                er, ei = scratch[row + i], scratch[row + n + i]
-                ur = er * sr[i] - ei * si[i]
-                ui = er * si[i] + ei * sr[i]
-                rr[i] += ur
-                ri[i] += ui
-                yr[i] += kb * ur
-                yi[i] += kb * ui
-                zr[i] += er * kr[i] - ei * ki[i]
-                zi[i] += er * ki[i] + ei * kr[i]
         ka = kx0 + a
-        row = 2 * a * n
-        for i in range(n):
-            er, ei = scratch[row + i], scratch[row + n + i]
-            f[i] += er * rr[i] - ei * ri[i]
-            fx[i] += ka * (er * ri[i] + ei * rr[i])
-            fy[i] += er * yi[i] + ei * yr[i]
-            fz[i] += er * zi[i] + ei * zr[i]
+        ar, ai = _row(table, 2 * a * n, 0, n), _row(table, 2 * a * n, 1, n)
+        for b in range(my):
+            kb = ky0 + b
+            br, bi = _row(table, ya + 2 * b * n, 0, n), _row(table, ya + 2 * b * n, 1, n)
+            for c0 in range(0, mz, 4):
+                c0r, c0i, k0, r0 = _coefficient(p, t, c0, mz, za, n)
+                c1r, c1i, k1, r1 = _coefficient(p, t, c0 + 1, mz, za, n)
+                c2r, c2i, k2, r2 = _coefficient(p, t, c0 + 2, mz, za, n)
+                c3r, c3i, k3, r3 = _coefficient(p, t, c0 + 3, mz, za, n)
+                k0, k1, k2, k3 = k0 + kz0, k1 + kz0, k2 + kz0, k3 + kz0
+                z0r, z0i, z1r, z1i = (
+                    _row(table, r0, 0, n),
+                    _row(table, r0, 1, n),
+                    _row(table, r1, 0, n),
+                    _row(table, r1, 1, n),
+                )
+                z2r, z2i, z3r, z3i = (
+                    _row(table, r2, 0, n),
+                    _row(table, r2, 1, n),
+                    _row(table, r3, 0, n),
+                    _row(table, r3, 1, n),
+                )
+                for i in range(
+                    n
+                ):  # plain [i] on row slices: affine loads, no negative-index wraparound, so it vectorises
+                    e0r, e0i = z0r[i], z0i[i]
+                    e1r, e1i = z1r[i], z1i[i]
+                    e2r, e2i = z2r[i], z2i[i]
+                    e3r, e3i = z3r[i], z3i[i]
+                    t0r, t0i = c0r * e0r - c0i * e0i, c0r * e0i + c0i * e0r
+                    t1r, t1i = c1r * e1r - c1i * e1i, c1r * e1i + c1i * e1r
+                    t2r, t2i = c2r * e2r - c2i * e2i, c2r * e2i + c2i * e2r
+                    t3r, t3i = c3r * e3r - c3i * e3i, c3r * e3i + c3i * e3r
+                    sr = (t0r + t1r) + (t2r + t3r)
+                    si = (t0i + t1i) + (t2i + t3i)
+                    kr = (k0 * t0r + k1 * t1r) + (k2 * t2r + k3 * t3r)
+                    ki = (k0 * t0i + k1 * t1i) + (k2 * t2i + k3 * t3i)
+                    xr, xi = ar[i], ai[i]
+                    yr, yi = br[i], bi[i]
+                    wr, wi = xr * yr - xi * yi, xr * yi + xi * yr  # e_a e_b
+                    ur, ui = wr * sr - wi * si, wr * si + wi * sr  # e_a e_b Σ_c C e_c
+                    f[i] += ur
+                    fx[i] += ka * ui
+                    fy[i] += kb * ui
+                    fz[i] += wr * ki + wi * kr
+            t += 2 * mz
     sx, sy, sz = -p[off + _SCALE], -p[off + _SCALE + 1], -p[off + _SCALE + 2]
     for i in range(n):
         fx[i] *= sx
@@ -182,10 +195,17 @@ def _sparse(p, off, xs, ys, zs, f, fx, fy, fz):
         cr, ci = p[t + 3], p[t + 4]
         ka, kb, kc = kx0 + a, ky0 + b, kz0 + c
         ra, rb, rc = 2 * a * n, ya + 2 * b * n, za + 2 * c * n
+        ar, ai, br, bi = (
+            _row(scratch, ra, 0, n),
+            _row(scratch, ra, 1, n),
+            _row(scratch, rb, 0, n),
+            _row(scratch, rb, 1, n),
+        )
+        zr_, zi_ = _row(scratch, rc, 0, n), _row(scratch, rc, 1, n)
         for i in range(n):
-            xr, xi = scratch[ra + i], scratch[ra + n + i]
-            yr, yi = scratch[rb + i], scratch[rb + n + i]
-            zr, zi = scratch[rc + i], scratch[rc + n + i]
+            xr, xi = ar[i], ai[i]
+            yr, yi = br[i], bi[i]
+            zr, zi = zr_[i], zi_[i]
             ur, ui = cr * xr - ci * xi, cr * xi + ci * xr
             ur, ui = ur * yr - ui * yi, ur * yi + ui * yr
             tr, ti = ur * zr - ui * zi, ur * zi + ui * zr

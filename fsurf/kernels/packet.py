@@ -384,7 +384,7 @@ compile_count = 0  # packet kernels compiled (not loaded from any cache) in this
 
 
 @functools.lru_cache(maxsize=256)
-def _generated(expr: sympy.Expr, parameters: tuple[str, ...], equation: str, vector: bool = True) -> PacketSource:
+def generated(expr: sympy.Expr, parameters: tuple[str, ...], equation: str, vector: bool = True) -> PacketSource:
     return generate_packet(expr, parameters, equation, vector)
 
 
@@ -418,17 +418,20 @@ def load_packet(
     Returns None when it is neither in memory nor on disk and `compile` is False.
     """
     global compile_count
-    generated = _generated(expr, tuple(parameters), equation, vector)
-    key = digest(generated.source)
+    made = generated(expr, tuple(parameters), equation, vector)
+    key = digest(made.source)
     with _lock:
         if key in _packets:
             return _packets[key]
-    with _compile_lock:
+    # a caller that will not compile must not wait for a compile in progress either (the background's)
+    if not _compile_lock.acquire(blocking=compile):
+        return None
+    try:
         with _lock:
             if key in _packets:
                 return _packets[key]
         start = time.perf_counter()
-        module = load_generated(generated.source, "packet")
+        module = load_generated(made.source, "packet")
         dispatcher = module.surface_packet
         cached = _from_disk(dispatcher)
         if not cached:
@@ -437,16 +440,13 @@ def load_packet(
             dispatcher.compile(packet_signature)
             compile_count += 1
         packet = Packet(
-            dispatcher,
-            generated.source,
-            Path(module.__file__),
-            time.perf_counter() - start,
-            cached,
-            not generated.scalar_calls,
+            dispatcher, made.source, Path(module.__file__), time.perf_counter() - start, cached, not made.scalar_calls
         )
         with _lock:
             _packets[key] = packet
         return packet
+    finally:
+        _compile_lock.release()
 
 
 def compile_in_background(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> Future:
@@ -456,7 +456,7 @@ def compile_in_background(expr: sympy.Expr, parameters: tuple[str, ...] = (), eq
     much of it: start it after the render that needs the point kernel has its
     compiled code, as the REPL does, and the render's nogil march runs beside it.
     """
-    key = digest(_generated(expr, tuple(parameters), equation).source)
+    key = digest(generated(expr, tuple(parameters), equation).source)
     with _lock:
         if key in _packets:
             done: Future = Future()
@@ -469,4 +469,4 @@ def compile_in_background(expr: sympy.Expr, parameters: tuple[str, ...] = (), eq
 
 def packet_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> str:
     """The generated packet source for F = `expr` (what `--show-code packet` prints)."""
-    return _generated(expr, tuple(parameters), equation).source
+    return generated(expr, tuple(parameters), equation).source

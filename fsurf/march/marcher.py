@@ -7,7 +7,9 @@
   to the robust marcher.
 - `robust`, `monotone`, `newton` otherwise (fsurf.march.robust); robust
   first narrows each pixel's ray to what interval bounds allow
-  (fsurf.march.skip) where that pays off.
+  (fsurf.march.skip) where that pays off, and steps packets of rays with
+  the packet kernel (fsurf.march.packets) where that is compiled already
+  (`packets.ready`; the same hits to rounding), else one ray at a time.
 
 A Marcher names the compiled entry points it needs (`entries`); the caller
 loads them (fsurf.jitcache.prepare), which compiles them once per machine
@@ -37,6 +39,7 @@ class Marcher:
     skipper: object | None = None  # the empty-space pre-pass's interval kernel (F alone)
     entries: tuple = ()  # the compiled entry points (fsurf.jitcache.Entry) its rays need
     note: str = ""  # what was left out and why, for the stats
+    packet: object | None = None  # robust in packets of rays: the packet kernel (fsurf.kernels.packet)
 
     def march(
         self, origins: np.ndarray, directions: np.ndarray, progress: Callable[[float], None] | None = None, window=None
@@ -63,17 +66,25 @@ class Marcher:
             return roots.march(
                 self.polynomial, self.surface, self.params, origins, directions, bounds, settings, progress
             )
-        from fsurf.march import robust
-
         span = None  # empty-space skipping, for the grid of pixel centres (supersampled pixels march whole)
         if self.skipper is not None and origins.ndim == 3:
             from fsurf.march import skip
 
             span = skip.grid_span(self.skipper, self.params, origins, directions, scene, window)
-        hits = robust.march(
-            self.surface, self.params, origins, directions, bounds, settings, scene.method, progress,
-            None if span is None else span[:2],
-        )  # fmt: skip
+        if self.packet is not None:
+            from fsurf.march import packets
+
+            hits = packets.march(
+                self.surface, self.packet, self.params, origins, directions, bounds, settings, progress,
+                None if span is None else span[:2],
+            )  # fmt: skip
+        else:
+            from fsurf.march import robust
+
+            hits = robust.march(
+                self.surface, self.params, origins, directions, bounds, settings, scene.method, progress,
+                None if span is None else span[:2],
+            )  # fmt: skip
         if span is not None:
             hits.interval_evals = span[2]
         return hits
@@ -110,6 +121,15 @@ def choose(scene, expr, kernel) -> Marcher:
         skipper = skip.interval_kernel(scene, expr, names)  # None where skipping is off, does not pay or is cold
         if skipper is None and scene.switch("skip_empty") and skip.pays_off(expr, scene.width * scene.height):
             note = "empty-space skipping left out: not compiled for this machine yet ('fsurf warmup' compiles it)"
-    marching = robust.ENTRIES[scene.method]
+    marching, packet = robust.ENTRIES[scene.method], None
+    if scene.method == "robust":
+        from fsurf.march import packets
+
+        packet = packets.ready(expr, names, text)  # None until both are compiled; then the same hits, to rounding
+        if packet is not None:
+            marching = packets.ENTRY
     entries = (marching,) if skipper is None else (marching, skip.ENTRY)
-    return Marcher(scene, kernel.surface, params, solver.reason, skipper=skipper, entries=entries, note=note)
+    return Marcher(
+        scene, kernel.surface, params, solver.reason, skipper=skipper, entries=entries, note=note,
+        packet=None if packet is None else packet.kernel,
+    )  # fmt: skip

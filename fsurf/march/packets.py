@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Callable
 
 import numba
@@ -133,7 +134,7 @@ def _refine_next(s, k):
     return _RUNNING, n
 
 
-@_jit
+@_jit(forceinline=True)
 def _refined(s, k, r, fr, rx, ry, rz, min_step, max_step, tol, max_steps):
     """After the refinement, as robust._robust: a root, a pole to creep up to, or a step past the pole."""
     t, f, fhi, hi = s[k, _T], s[k, _F], s[k, _FHI], s[k, _HI]
@@ -151,7 +152,7 @@ def _refined(s, k, r, fr, rx, ry, rz, min_step, max_step, tol, max_steps):
     return _take_step(s, k, min_step, max_step, max_steps)
 
 
-@_jit
+@_jit(forceinline=True)
 def _examine(surface, ox, oy, oz, dx, dy, dz, p, s, k, min_step, max_step, tol, max_steps):
     """A forward sample that is not a plain step, as robust._robust examines it: a domain edge (worked out
     here with the point kernel), a zero, a dip to look into, or a sign change to refine."""
@@ -190,7 +191,7 @@ def _examine(surface, ox, oy, oz, dx, dy, dz, p, s, k, min_step, max_step, tol, 
     return _take_step(s, k, min_step, max_step, max_steps)
 
 
-@_jit
+@_jit(forceinline=True)
 def _after_dip_sample(s, k, fm, mx, my, mz, gm, min_step, max_step, tol, max_steps):
     """One bisection step of robust._dip at its midpoint m (= tq): walk down to the bottom of the dip."""
     m = 0.5 * (s[k, _A] + s[k, _B])
@@ -222,7 +223,7 @@ def _after_dip_sample(s, k, fm, mx, my, mz, gm, min_step, max_step, tol, max_ste
     return _RUNNING, a
 
 
-@_jit
+@_jit(forceinline=True)
 def _after_refine_sample(s, k, n, fn, nx, ny, nz, gn, min_step, max_step, tol, max_steps):
     """One iterate of rays.refine at n (= tq): keep the bracket, stop when it is narrower than tol."""
     s[k, _ITER] += 1.0
@@ -249,7 +250,7 @@ def _after_refine_sample(s, k, n, fn, nx, ny, nz, gn, min_step, max_step, tol, m
     return _refined(s, k, s[k, _C], s[k, _FC], s[k, _CX], s[k, _CY], s[k, _CZ], min_step, max_step, tol, max_steps)
 
 
-@_jit
+@_jit(forceinline=True)
 def _after(surface, ox, oy, oz, dx, dy, dz, p, s, k, tq, fq, qx, qy, qz, gq, min_step, max_step, tol, max_steps):
     """The lane's sample at tq is in: its state afterwards, and (_RUNNING, where to sample next), _HIT or _MISS."""
     s[k, _EVALS] += 1.0
@@ -344,8 +345,8 @@ def _march_block(surface, packet, origins, directions, starts, ends, box, p, set
                 s[k, _T], s[k, _F], s[k, _GX], s[k, _GY], s[k, _GZ], s[k, _G] = tq[k], fq[k], qx[k], qy[k], qz[k], gq[k]
                 status, tnext = _step(s, k, min_step, max_step, max_steps)
             else:
-                status, tnext = _after(surface, ox[k], oy[k], oz[k], dx[k], dy[k], dz[k], p, s, k,
-                                       tq[k], fq[k], qx[k], qy[k], qz[k], gq[k], min_step, max_step, tol, max_steps)  # fmt: skip
+                status, tnext = _after(surface, ox[k], oy[k], oz[k], dx[k], dy[k], dz[k], p, s, k, tq[k], fq[k],
+                                       qx[k], qy[k], qz[k], gq[k], min_step, max_step, tol, max_steps)  # fmt: skip
             if status == _RUNNING:
                 tq[k] = tnext
                 continue
@@ -431,3 +432,54 @@ def march(
     finally:
         numba.set_parallel_chunksize(previous)
     return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals), exhausted=rays.shaped(exhausted))
+
+
+def enabled() -> bool:
+    """FSURF_PACKETS=0 turns the packet path off (robust marches one ray at a time, as before it)."""
+    return os.environ.get("FSURF_PACKETS", "1") != "0"
+
+
+def ready(expr, parameters: tuple[str, ...], equation: str = ""):
+    """F's packet kernel (fsurf.kernels.packet.Packet) when the packet path can run now without compiling, else None.
+
+    Ready means: the packet kernel is in memory or numba's disk cache, its
+    loop vectorises (a loop of libm calls gains nothing over the point
+    kernel), and the packet marcher is compiled for this machine (`fsurf
+    warmup` compiles it, about 40 s once; it is never compiled behind a
+    render's back, as that would hold numba's compiler lock while the user
+    waits for a new equation's point kernel). Asking never waits for a
+    compile in progress (`compile_for_next_image`'s).
+    """
+    if not enabled():
+        return None
+    from fsurf.kernels import packet as packet_kernels
+
+    parameters = tuple(parameters)
+    if packet_kernels.generated(expr, parameters, equation).scalar_calls or not ENTRY.cached():
+        return None
+    return packet_kernels.load_packet(expr, parameters, equation, compile=False)
+
+
+def compile_for_next_image(scene) -> bool:
+    """Start compiling `scene`'s packet kernel in a worker thread when the packet path would use it; True if started.
+
+    The REPL calls this after an image is shown: that image was marched one
+    ray at a time with the point kernel (nothing was compiled for it beyond
+    what it needed), and the next image of the same equation (a new view, a
+    new parameter value) marches in packets once the kernel is ready, to the
+    same pixels within tol. Nothing starts when FSURF_PACKETS=0, for other
+    methods, when the loop would not vectorise, or when the packet marcher
+    itself is not compiled for this machine yet (`fsurf warmup`).
+    """
+    if not enabled() or scene.method != "robust" or not ENTRY.cached():
+        return False
+    from fsurf.fourier.spec import resolve_boxes
+    from fsurf.kernels import packet as packet_kernels
+
+    equation = scene.equation
+    expr = resolve_boxes(equation.expr, scene.bounds)
+    parameters = tuple(equation.parameters)
+    if packet_kernels.generated(expr, parameters, equation.text).scalar_calls:
+        return False
+    packet_kernels.compile_in_background(expr, parameters, equation.text)
+    return True

@@ -18,6 +18,7 @@ without compiling anything.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import os
@@ -216,6 +217,7 @@ class Session:
         if drawing:
             screen.show(result.rgba, size=(w, h), replace=placed)
         self.last_s = time.perf_counter() - start
+        _packets_for_next_image(scene)
         if show:
             screen.line(self._summary(result, compile_s if kernels_compiled() > compiled else None), "dim")
         return result
@@ -557,3 +559,11 @@ def _camera_text(scene: Scene) -> str:
         return f"orbit θ={cam.theta:g} φ={cam.phi:g} d={cam.distance:g} → {at}, fov {cam.fov:g}"
     eye = ",".join(f"{v:g}" for v in cam.eye)
     return f"eye {eye} → {at}, fov {cam.fov:g}"
+
+
+def _packets_for_next_image(scene: Scene) -> None:
+    """The packet kernel compiles in the background after an image is shown, for the next image of the equation."""
+    from fsurf.march import packets
+
+    with contextlib.suppress(FsurfError):  # a packet kernel that cannot be made leaves the point kernel's march
+        packets.compile_for_next_image(scene)
