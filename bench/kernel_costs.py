@@ -1,6 +1,6 @@
 """point kernel vs packet kernel → ns a point of F and ∇F, and ns an evaluation inside the robust marcher.
 
-    python -m bench.kernel_costs [--quick]        (or: python -m bench --parts kernels)
+    python -m bench.kernel_costs [--quick] [--markdown]       (or: python -m bench --parts kernels)
 
 Issue 17's tables, on one thread (numba.set_num_threads(1)), everything in
 one process and timed in turns (bench.measure.interleaved), medians quoted:
@@ -227,9 +227,10 @@ def _load() -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer points, 64² rays, one timed run (a smoke test)")
+    parser.add_argument("--markdown", action="store_true", help="the tables as Markdown, for bench/RESULTS.md")
     args = parser.parse_args(argv)
     for table in run(quick=args.quick):
-        print("\n" + report.text(table))
+        print("\n" + (report.markdown(table) if args.markdown else report.text(table)))
     return 0
 
 

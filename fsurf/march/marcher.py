@@ -125,7 +125,9 @@ def choose(scene, expr, kernel) -> Marcher:
     if scene.method == "robust":
         from fsurf.march import packets
 
-        packet = packets.ready(expr, names, text)  # None until both are compiled; then the same hits, to rounding
+        packet = packets.ready(
+            expr, names, text, kernel
+        )  # None until both are compiled; then the same hits, to rounding
         if packet is not None:
             marching = packets.ENTRY
     entries = (marching,) if skipper is None else (marching, skip.ENTRY)

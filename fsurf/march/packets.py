@@ -27,6 +27,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import re
 from collections.abc import Callable
 
 import numba
@@ -439,12 +440,29 @@ def enabled() -> bool:
     return os.environ.get("FSURF_PACKETS", "1") != "0"
 
 
-def ready(expr, parameters: tuple[str, ...], equation: str = ""):
+# the vecmath calls that make a packet loop pay: without one (a polynomial, a rational F) the point kernel
+# is a few ns and the packet marcher's bookkeeping costs more than the vector loop saves
+_PAYING = re.compile(r"\bvm\.(sin|cos|exp|log|pow|atan|atan2|tanh)\(|\bfourier_packet\(")
+
+
+def pays(source: str, kernel=None) -> bool:
+    """Whether marching in packets pays for a packet kernel's `source`: some vecmath call or a fourier sum in its
+    loop, and no fourier term of `kernel` (fsurf.kernels.surface.Kernel) a spline (a gather a point, no faster
+    in packets: bench/RESULTS.md, kernel cost)."""
+    from fsurf.fourier.evaluate import SPLINE
+
+    loop = source.split("def surface_packet", 1)[-1]
+    if kernel is not None and any(term.block[0] == SPLINE for term in kernel.fourier):
+        return False
+    return _PAYING.search(loop) is not None
+
+
+def ready(expr, parameters: tuple[str, ...], equation: str = "", kernel=None):
     """F's packet kernel (fsurf.kernels.packet.Packet) when the packet path can run now without compiling, else None.
 
     Ready means: the packet kernel is in memory or numba's disk cache, its
     loop vectorises (a loop of libm calls gains nothing over the point
-    kernel), and the packet marcher is compiled for this machine (`fsurf
+    kernel) and `pays`, and the packet marcher is compiled for this machine (`fsurf
     warmup` compiles it, about 40 s once; it is never compiled behind a
     render's back, as that would hold numba's compiler lock while the user
     waits for a new equation's point kernel). Asking never waits for a
@@ -455,7 +473,8 @@ def ready(expr, parameters: tuple[str, ...], equation: str = ""):
     from fsurf.kernels import packet as packet_kernels
 
     parameters = tuple(parameters)
-    if packet_kernels.generated(expr, parameters, equation).scalar_calls or not ENTRY.cached():
+    made = packet_kernels.generated(expr, parameters, equation)
+    if made.scalar_calls or not pays(made.source, kernel) or not ENTRY.cached():
         return None
     return packet_kernels.load_packet(expr, parameters, equation, compile=False)
 
@@ -479,7 +498,8 @@ def compile_for_next_image(scene) -> bool:
     equation = scene.equation
     expr = resolve_boxes(equation.expr, scene.bounds)
     parameters = tuple(equation.parameters)
-    if packet_kernels.generated(expr, parameters, equation.text).scalar_calls:
+    made = packet_kernels.generated(expr, parameters, equation.text)
+    if made.scalar_calls or not pays(made.source):
         return False
     packet_kernels.compile_in_background(expr, parameters, equation.text)
     return True

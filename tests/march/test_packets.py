@@ -101,9 +101,16 @@ def test_renders_use_packets_once_ready_and_give_the_same_picture(monkeypatch):
     assert with_packets.stats["evals_per_ray_mean"] == pytest.approx(one_by_one.stats["evals_per_ray_mean"], rel=0.01)
 
 
+def _source(text: str) -> str:
+    eq = scene_from_text(text).equation
+    return packet_kernels.packet_source(eq.expr, eq.parameters, eq.text)
+
+
 def test_the_packet_path_is_off_where_it_would_not_pay():
     scene = scene_from_text("tan(x) = z")
     eq = scene.equation
     assert packets.ready(eq.expr, eq.parameters, eq.text) is None  # math.tan keeps the packet loop scalar
+    assert packets.pays(_source(CASES["eggcrate"])) and packets.pays(_source("exp(x) + y^2 = z"))
+    assert not packets.pays(_source("(x^2 + y^2 + z^2 + 0.8775)^2 = 4 (x^2 + y^2)"))  # a polynomial: a few ns
     assert not packets.compile_for_next_image(scene_from_text("x^2 + y^2 + z^2 = 1; method certified"))
 
