@@ -121,9 +121,10 @@ def test_the_header_says_whether_the_loop_vectorises():
 @pytest.fixture(scope="module")
 def fourier_files(tmp_path_factory):
     folder = tmp_path_factory.mktemp("packet-fourier")
-    data, box = sample("abs(x) + abs(y) + abs(z) - 1", 12, bounds=(-1.5, 1.5))
-    path = folder / "octa.npz"
-    files.save(path, data, box, False)
+    # periodic and not symmetric: a mirrored (even) series is real, and would hide a wrong sign in its imaginary parts
+    data, box = sample("(x - 0.2)^2 + (y + 0.1)^2 + (z - 0.3)^2 - 1 + 0.3 x y z + 0.2 exp(x)", 12, bounds=(-1.5, 1.5))
+    path = folder / "field.npz"
+    files.save(path, data, box, True)
     return path
 
 
