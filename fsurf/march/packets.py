@@ -472,9 +472,11 @@ def ready(expr, parameters: tuple[str, ...], equation: str = "", kernel=None):
         return None
     from fsurf.kernels import packet as packet_kernels
 
+    if not ENTRY.cached():  # first: it is cheap, and generating the packet source is not (a second cse of F)
+        return None
     parameters = tuple(parameters)
     made = packet_kernels.generated(expr, parameters, equation)
-    if made.scalar_calls or not pays(made.source, kernel) or not ENTRY.cached():
+    if made.scalar_calls or not pays(made.source, kernel):
         return None
     return packet_kernels.load_packet(expr, parameters, equation, compile=False)
 

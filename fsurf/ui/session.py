@@ -217,7 +217,8 @@ class Session:
         if drawing:
             screen.show(result.rgba, size=(w, h), replace=placed)
         self.last_s = time.perf_counter() - start
-        _packets_for_next_image(scene)
+        if screen.live:  # an interactive session: its next image of this equation marches in packets
+            _packets_for_next_image(scene)
         if show:
             screen.line(self._summary(result, compile_s if kernels_compiled() > compiled else None), "dim")
         return result

@@ -114,3 +114,15 @@ def test_the_packet_path_is_off_where_it_would_not_pay():
     assert not packets.pays(_source("(x^2 + y^2 + z^2 + 0.8775)^2 = 4 (x^2 + y^2)"))  # a polynomial: a few ns
     assert not packets.compile_for_next_image(scene_from_text("x^2 + y^2 + z^2 = 1; method certified"))
 
+
+def test_the_next_image_s_packet_kernel_compiles_in_the_background():
+    """After an image the REPL starts the packet kernel's compile in a worker thread; once done, `ready` has it."""
+    packets.load()
+    scene = scene_from_text("sin(1.25 x) sin(y) sin(z) = 0.05\nsize 8x8")  # an equation no other test compiles
+    eq = scene.equation
+    expr = resolve_boxes(eq.expr, scene.bounds)
+    assert packets.compile_for_next_image(scene)
+    pending = packet_kernels.compile_in_background(expr, eq.parameters, eq.text)  # the one already started
+    packet = pending.result(timeout=600)
+    assert packet.vectorised
+    assert packets.ready(expr, eq.parameters, eq.text) is packet
