@@ -40,6 +40,7 @@ COMPILED_MODULES = (
     "kernels/inclusion.py",
     "kernels/vecmath.py",
     "kernels/monomials.py",
+    "kernels/fourier_packet.py",
     "fourier/evaluate.py",
     "march/rays.py",
     "march/robust.py",

@@ -34,6 +34,8 @@ SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
 HEADER = 16  # floats before a block's data
 _MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT, BOUND = 0, 1, 4, 7, 10, 13, 14, 15  # BOUND: |∇f| ≤ it
 DENSE, SPARSE, SPLINE = 0.0, 1.0, 2.0
+# the header's slots under public names, for evaluators of the same block elsewhere (fsurf.kernels.fourier_packet)
+MODE, LO, SCALE, SHAPE, AUX, MIRROR, COUNT = _MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT
 
 
 # contract: fused multiply-adds. No other fast-math: NaN must stay NaN.

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from fsurf.fourier.evaluate import _AUX, _COUNT, _LO, _MODE, _SCALE, _SHAPE, DENSE, HEADER, SPARSE, fourier_eval
+from fsurf.fourier.evaluate import AUX, COUNT, DENSE, HEADER, LO, MODE, SCALE, SHAPE, SPARSE, fourier_eval
 from fsurf.kernels import vecmath as vm
 
 _jit = functools.partial(njit, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -54,8 +54,8 @@ def _axis(p, off, axis, coords, m, table, start, n, work):
     e^{ikθ} is (e^{iθ})^|k|, conjugated for k < 0, by repeated multiplication
     as fsurf.fourier.evaluate._powers does; the rows are written as k passes them. `work`: 4n floats of scratch.
     """
-    k0 = p[off + _AUX + axis]
-    lo, scale = p[off + _LO + axis], p[off + _SCALE + axis]
+    k0 = p[off + AUX + axis]
+    lo, scale = p[off + LO + axis], p[off + SCALE + axis]
     c1, s1, er, ei = work[:n], work[n : 2 * n], work[2 * n : 3 * n], work[3 * n : 4 * n]
     outside = 0
     for i in range(n):
@@ -109,8 +109,8 @@ def _dense(p, off, xs, ys, zs, f, fx, fy, fz):
     updates f, ∂x, ∂y and ∂z, nothing else.
     """
     n = xs.size
-    mx, my, mz = int(p[off + _SHAPE]), int(p[off + _SHAPE + 1]), int(p[off + _SHAPE + 2])
-    kx0, ky0, kz0 = p[off + _AUX], p[off + _AUX + 1], p[off + _AUX + 2]
+    mx, my, mz = int(p[off + SHAPE]), int(p[off + SHAPE + 1]), int(p[off + SHAPE + 2])
+    kx0, ky0, kz0 = p[off + AUX], p[off + AUX + 1], p[off + AUX + 2]
     ya, za = 2 * mx * n, 2 * (mx + my) * n
     table = np.empty(2 * (mx + my + mz) * n + 4 * n)
     work = table[2 * (mx + my + mz) * n :]
@@ -168,7 +168,7 @@ def _dense(p, off, xs, ys, zs, f, fx, fy, fz):
                     fy[i] += kb * ui
                     fz[i] += wr * ki + wi * kr
             t += 2 * mz
-    sx, sy, sz = -p[off + _SCALE], -p[off + _SCALE + 1], -p[off + _SCALE + 2]
+    sx, sy, sz = -p[off + SCALE], -p[off + SCALE + 1], -p[off + SCALE + 2]
     for i in range(n):
         fx[i] *= sx
         fy[i] *= sy
@@ -179,8 +179,8 @@ def _dense(p, off, xs, ys, zs, f, fx, fy, fz):
 def _sparse(p, off, xs, ys, zs, f, fx, fy, fz):
     """The kept terms, each a product of three table rows and its coefficient, over the points."""
     n = xs.size
-    mx, my, mz = int(p[off + _SHAPE]), int(p[off + _SHAPE + 1]), int(p[off + _SHAPE + 2])
-    kx0, ky0, kz0 = p[off + _AUX], p[off + _AUX + 1], p[off + _AUX + 2]
+    mx, my, mz = int(p[off + SHAPE]), int(p[off + SHAPE + 1]), int(p[off + SHAPE + 2])
+    kx0, ky0, kz0 = p[off + AUX], p[off + AUX + 1], p[off + AUX + 2]
     ya, za = 2 * mx * n, 2 * (mx + my) * n
     scratch = np.empty(2 * (mx + my + mz) * n + 4 * n)
     work = scratch[2 * (mx + my + mz) * n : 2 * (mx + my + mz) * n + 4 * n]  # the accumulators' space, used first
@@ -190,7 +190,7 @@ def _sparse(p, off, xs, ys, zs, f, fx, fy, fz):
     for i in range(n):
         f[i] = fx[i] = fy[i] = fz[i] = 0.0
     t = off + HEADER
-    for _ in range(int(p[off + _COUNT])):
+    for _ in range(int(p[off + COUNT])):
         a, b, c = int(p[t]), int(p[t + 1]), int(p[t + 2])
         cr, ci = p[t + 3], p[t + 4]
         ka, kb, kc = kx0 + a, ky0 + b, kz0 + c
@@ -214,7 +214,7 @@ def _sparse(p, off, xs, ys, zs, f, fx, fy, fz):
             fy[i] -= kb * ti
             fz[i] -= kc * ti
         t += 5
-    sx, sy, sz = p[off + _SCALE], p[off + _SCALE + 1], p[off + _SCALE + 2]
+    sx, sy, sz = p[off + SCALE], p[off + SCALE + 1], p[off + SCALE + 2]
     for i in range(n):
         fx[i] *= sx
         fy[i] *= sy
@@ -227,7 +227,7 @@ def fourier_packet(p, off, xs, ys, zs):
     n = xs.size
     out = np.empty(4 * n)
     f, fx, fy, fz = out[:n], out[n : 2 * n], out[2 * n : 3 * n], out[3 * n :]
-    mode = p[off + _MODE]
+    mode = p[off + MODE]
     if mode == DENSE:
         _dense(p, off, xs, ys, zs, f, fx, fy, fz)
     elif mode == SPARSE:
