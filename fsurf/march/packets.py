@@ -387,7 +387,7 @@ def _signature():
     )  # fmt: skip
 
 
-ENTRY = Entry("packet marcher", _march_packets, _signature, estimate_s=12.0)
+ENTRY = Entry("packet marcher", _march_packets, _signature, estimate_s=15.0)
 
 
 def load() -> Callable:
