@@ -445,6 +445,19 @@ def enabled() -> bool:
 _PAYING = re.compile(r"\bvm\.(sin|cos|exp|log|pow|atan|atan2|tanh)\(|\bfourier_packet\(")
 
 
+def may_pay(expr) -> bool:
+    """Cheap, before any packet code is generated: F calls a function vecmath speeds up, a power that is not an
+    integer, or a fourier term. A polynomial (a long one included: its source is never generated here) does not."""
+    import sympy
+
+    from fsurf.fourier.spec import Fourier
+    from fsurf.kernels.packet import VECTOR_FUNCTIONS
+
+    if expr.atoms(Fourier, *VECTOR_FUNCTIONS):
+        return True
+    return any(not power.exp.is_Integer for power in expr.atoms(sympy.Pow))
+
+
 def pays(source: str, kernel=None) -> bool:
     """Whether marching in packets pays for a packet kernel's `source`: some vecmath call or a fourier sum in its
     loop, and no fourier term of `kernel` (fsurf.kernels.surface.Kernel) a spline (a gather a point, no faster
@@ -472,7 +485,7 @@ def ready(expr, parameters: tuple[str, ...], equation: str = "", kernel=None):
         return None
     from fsurf.kernels import packet as packet_kernels
 
-    if not ENTRY.cached():  # first: it is cheap, and generating the packet source is not (a second cse of F)
+    if not ENTRY.cached() or not may_pay(expr):  # first: cheap, and generating the packet source is not (a cse of F)
         return None
     parameters = tuple(parameters)
     made = packet_kernels.generated(expr, parameters, equation)
@@ -499,6 +512,8 @@ def compile_for_next_image(scene) -> bool:
 
     equation = scene.equation
     expr = resolve_boxes(equation.expr, scene.bounds)
+    if not may_pay(expr):
+        return False
     parameters = tuple(equation.parameters)
     made = packet_kernels.generated(expr, parameters, equation.text)
     if made.scalar_calls or not pays(made.source):

@@ -112,6 +112,9 @@ def test_the_packet_path_is_off_where_it_would_not_pay():
     assert packets.ready(eq.expr, eq.parameters, eq.text) is None  # math.tan keeps the packet loop scalar
     assert packets.pays(_source(CASES["eggcrate"])) and packets.pays(_source("exp(x) + y^2 = z"))
     assert not packets.pays(_source("(x^2 + y^2 + z^2 + 0.8775)^2 = 4 (x^2 + y^2)"))  # a polynomial: a few ns
+    polynomial = scene_from_text(" + ".join(f"{k + 1} x^{k % 7} y^{k % 5} z^{k % 3}" for k in range(40)) + " = 1")
+    assert not packets.may_pay(polynomial.equation.expr)  # so a long polynomial's packet source is never generated
+    assert packets.may_pay(scene_from_text("sqrt(x) + y^1.5 = z").equation.expr)
     assert not packets.compile_for_next_image(scene_from_text("x^2 + y^2 + z^2 = 1; method certified"))
 
 
