@@ -14,6 +14,7 @@ import pytest
 
 import fsurf
 from fsurf import image
+from fsurf.march.frustum import UNPROVEN
 from fsurf.render import render_scene
 from fsurf.scene import scene_from_text
 
@@ -97,11 +98,12 @@ def test_exr_still_has_every_channel(tmp_path):
     r = _render(SPHERE, 32)
     r.save(tmp_path / "s.exr")
     got = image.read(tmp_path / "s.exr")
-    assert got.channels == ["R", "G", "B", "A", "Z", "evals", "N.x", "N.y", "N.z", "P.x", "P.y", "P.z"]
-    p = got.pixels[..., 9:12]
+    assert got.channels == ["R", "G", "B", "A", "Z", "evals", "unproven", "N.x", "N.y", "N.z", "P.x", "P.y", "P.z"]
+    p = got.pixels[..., 10:13]
     assert np.allclose(p[r.hit], r.position[r.hit], atol=1e-6)
-    assert np.allclose(got.pixels[..., 6:9][r.hit], r.normal[r.hit], atol=1e-6)
+    assert np.allclose(got.pixels[..., 7:10][r.hit], r.normal[r.hit], atol=1e-6)
     assert (got.pixels[..., 5] == r.evals).all()
+    assert (got.pixels[..., 6] == (r.proof == UNPROVEN)).all()
 
 
 def test_stats_print_the_share_supersampled(tmp_path):

@@ -422,10 +422,10 @@ class Session:
         trace = trace_ray(self.last, x, y)
         method = self.last.stats.get("solver", "")
         replayed_for = None
-        if self.last.scene.method not in replay.REPLAYED:
-            replayed_for = f"{self.last.scene.method} marching"
-        elif method.startswith("polynomial"):
+        if method.startswith("polynomial"):  # the solver answered, whichever method was asked for
             replayed_for = f"the {method} solver"
+        elif self.last.scene.method not in replay.REPLAYED:
+            replayed_for = f"{self.last.scene.method} marching"
         if trace.t0 <= trace.t1:
             o, d = self.last.origins[y, x], self.last.directions[y, x]
             params = self.last.kernel.parameter_array(self.last.scene.env.parameters)

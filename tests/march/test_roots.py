@@ -173,10 +173,11 @@ def test_ill_conditioned_rays_fall_back_to_marching():
 
 
 def test_a_fallen_back_ray_that_runs_out_of_steps_is_counted():
-    """The rays the polynomial hands to the marcher keep the marcher's exhausted flag: with
-    max_steps=5 their hits are lost, and each lost one is counted in exhausted_fraction."""
+    """Under method robust the rays the polynomial hands to the marcher keep the marcher's exhausted
+    flag: with max_steps=5 their hits are lost, and each lost one is counted in exhausted_fraction.
+    (Under the certified default they go to the never-miss path, which counts them unproven.)"""
     box = ((2.5, 3.5), (-1, 1), (-1, 1))
-    view = dict(width=16, height=16, bounds=box, eye=(3.2, 0.5, 6), look_at=(3, 0, 0))
+    view = dict(width=16, height=16, bounds=box, eye=(3.2, 0.5, 6), look_at=(3, 0, 0), method="robust")
     roomy = fsurf.render("(x - 3)^10 = 1e-10", **view)
     r = fsurf.render("(x - 3)^10 = 1e-10", **view, settings={"max_steps": 5})
     assert r.stats["polynomial_fallback_rays"] > 0 and roomy.stats["exhausted_fraction"] == 0.0

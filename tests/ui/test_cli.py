@@ -36,7 +36,9 @@ def test_render_png_and_exr(tmp_path):
     r = fsurf("render", EGGCRATE, "--size", "40x32", "--eye", "-12,9,-15", "--bounds=-5:5", "-o", str(exr))
     assert r.returncode == 0, r.stderr
     exr_data = image.read(exr)
-    assert exr_data.channels == ["R", "G", "B", "A", "Z", "evals", "N.x", "N.y", "N.z", "P.x", "P.y", "P.z"]
+    # unproven: the certified default marks where a proof ran out (none here)
+    assert exr_data.channels == ["R", "G", "B", "A", "Z", "evals", "unproven", "N.x", "N.y", "N.z", "P.x", "P.y", "P.z"]
+    assert (exr_data.pixels[..., 6] == 0).all()
     alpha = exr_data.pixels[..., 3]
     z = exr_data.pixels[..., 4]
     assert (alpha > 0).any() and np.isfinite(z[alpha > 0]).all() and np.isinf(z[alpha == 0]).all()
