@@ -16,7 +16,7 @@ import os
 import time
 from pathlib import Path
 
-PARTS = ("paper", "pareto", "mesh", "latency", "scaling", "skip", "kernels")
+PARTS = ("paper", "pareto", "mesh", "latency", "scaling", "skip")
 MODULES = {
     "paper": "bench.paper_table",
     "pareto": "bench.pareto",
@@ -24,7 +24,7 @@ MODULES = {
     "latency": "bench.latency",
     "scaling": "bench.scaling",
     "skip": "bench.skipping",
-    "kernels": "bench.kernel_costs",
+    "kernels": "bench.kernel_costs",  # not in a default run (minutes of timing): `--parts kernels`
     "stress": "bench.stress",  # not in a default run: `--stress`
     "inputs": "bench.inputs",  # not in a default run (minutes, gigabytes): `--parts inputs`
 }

@@ -121,7 +121,7 @@ def test_the_packet_path_is_off_where_it_would_not_pay():
 def test_the_next_image_s_packet_kernel_compiles_in_the_background():
     """After an image the REPL starts the packet kernel's compile in a worker thread; once done, `ready` has it."""
     packets.load()
-    scene = scene_from_text("sin(1.25 x) sin(y) sin(z) = 0.05\nsize 8x8")  # an equation no other test compiles
+    scene = scene_from_text("sin(1.25 x) sin(y) sin(z) = 0.05\nsize 8x8\nmethod robust")  # compiled by no other test
     eq = scene.equation
     expr = resolve_boxes(eq.expr, scene.bounds)
     assert packets.compile_for_next_image(scene)

@@ -69,7 +69,8 @@ def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path, tmp_path_factory)
 
 def test_a_damaged_kernel_cache_is_rebuilt(tmp_path):
     env = {**os.environ, "FSURF_CACHE_DIR": str(tmp_path)}
-    args = ("render", EQUATION, "--size", "8x8", "-o", str(tmp_path / "a.png"), "--stats")
+    # method robust: a fresh cache compiles the marcher too, robust's in a sixth of the certified default's time
+    args = ("render", EQUATION, "--method", "robust", "--size", "8x8", "-o", str(tmp_path / "a.png"), "--stats")
     assert fsurf(*args, env=env).returncode == 0
     entries = list((tmp_path / "kernels" / "__pycache__").iterdir())
     assert entries
@@ -96,6 +97,8 @@ def test_two_processes_compiling_the_same_equation_at_once(tmp_path):
                 "fsurf",
                 "render",
                 EQUATION + " + 0.001",
+                "--method",
+                "robust",  # a fresh cache compiles the marcher too: robust's is the quickest
                 "--size",
                 "8x8",
                 "-o",

@@ -417,6 +417,8 @@ def test_real_repl_under_a_pty(tmp_path):
         child.expect("fsurf>")
         child.send(f"{SMALL}\r")
         child.expect("fsurf>")
+        child.send("method robust\r")  # its marchers compile in a sixth of the certified default's time
+        child.expect("fsurf>")
         child.send(f"{SPHERE}\r")
         # a fresh cache: the first render compiles the marchers for this machine, and says so first
         child.expect("compiling fsurf's .* for this machine, once")
