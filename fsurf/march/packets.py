@@ -38,7 +38,7 @@ from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
 from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, box_array, clip, finite
-from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge
+from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge, turned_twice
 
 BLOCK = 256  # rays a thread takes at a time: small, so that blocks can be handed out evenly
 CHUNK_BLOCKS = 1  # blocks per hand-out (numba.set_parallel_chunksize): threads take work as they finish
@@ -183,7 +183,7 @@ def _examine(surface, ox, oy, oz, dx, dy, dz, p, s, k, min_step, max_step, tol, 
             s[k, _STAGE] = s[k, _ITER] = 0.0
             s[k, _MODE] = _DIP
             return _RUNNING, 0.5 * (t + tb)
-        if f * g < 0.0 and fb * gb < 0.0 and abs(fb) > abs(f):  # a bump or a pole between: march it finer
+        if turned_twice(f, g, fb, gb):  # a bump, a dip or a pole between: march it finer
             finer = max(min_step, (tb - t) / 8.0)
             pole, creep = s[k, _POLE], s[k, _CREEP]
             if finer < (creep if t < pole else max_step) and tb - t > 8.0 * tol:
@@ -282,8 +282,8 @@ def _after(surface, ox, oy, oz, dx, dy, dz, p, s, k, tq, fq, qx, qy, qz, gq, min
 @_jit(inline="always")
 def _plain(s, k, fn, gn):
     """Whether a forward sample needs nothing but a step: as defined as the state, and if defined, of the same
-    sign, not zero, no dip (|F| heading towards zero before it and away from zero at it), and not heading
-    towards zero at both yet further from it at the second (a bump or a pole, which _examine marches finer)."""
+    sign, not zero, no dip (|F| heading towards zero before it and away from zero at it), and no sign that F
+    turned twice between (robust.turned_twice: a bump, a dip or a pole, which _examine marches finer)."""
     okn = finite(fn)
     ok = s[k, _OK] != 0.0
     if ok != okn:
@@ -293,7 +293,7 @@ def _plain(s, k, fn, gn):
     f, g = s[k, _F], s[k, _G]
     if fn == 0.0 or (f < 0.0) != (fn < 0.0) or ((f < 0.0) == (g > 0.0) and (fn < 0.0) == (gn < 0.0)):
         return False
-    return not (f * g < 0.0 and fn * gn < 0.0 and abs(fn) > abs(f))
+    return not turned_twice(f, g, fn, gn)
 
 
 @_jit

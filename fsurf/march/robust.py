@@ -14,7 +14,8 @@ Three marchers, numba-parallel over rays, each ray's loop in compiled code:
   pole (1/x), not a root, and is passed over. Two samples that both head
   towards zero, the second further from it, have a bump or a pole between
   them (a root may hide beside either): that stretch is marched again in
-  steps an eighth as long.
+  steps an eighth as long; so is a stretch where F heads away from zero at both
+  samples yet ends nearer to it (a dip between them that may cross zero).
 - `monotone`: the paper's §3, faithful: the same forward steps, a hit wherever
   the sign differs from the sign where the march began, no refinement. Its
   artefacts (Fig. 2) are the point of keeping it.
@@ -113,6 +114,17 @@ def _dip(surface, ox, oy, oz, dx, dy, dz, p, ta, fa, tb, fb, tol):
     return _DIP_TOUCHES, m, fm, mx, my, mz, gm, evals + 1
 
 
+@_jit(inline="always")
+def turned_twice(f, g, fb, gb):
+    """Whether two samples of one sign (F and ∇F·d at each) say F turned at least twice between them:
+    heading towards zero at both yet further from it at the second (a bump, or a pole), or heading
+    away from zero at both yet nearer to it at the second (a dip, whose bottom may cross zero: the
+    64³ Fourier octahedron's ripples, bench/SKIPPING.md). A dip seen heading in and out is `_dip`'s."""
+    if f * g < 0.0 and fb * gb < 0.0:
+        return abs(fb) > abs(f)
+    return f * g > 0.0 and fb * gb > 0.0 and abs(fb) < abs(f)
+
+
 @_jit
 def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol, max_steps):
     t = t0
@@ -167,10 +179,10 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
                     crossed = True
                 elif kind == _DIP_TOUCHES:
                     return tm, mx, my, mz, evals
-            # -- heading towards zero at both samples, yet further from it at the second: F turned
-            # twice in between (a bump that may have crossed zero and come back) or passed a pole
-            # beside a root: march the stretch again in steps an eighth as long
-            elif not crossed and f * g < 0.0 and fb * gb < 0.0 and abs(fb) > abs(f):
+            # -- F turned twice in between (`turned_twice`: a bump or dip that may have crossed zero
+            # and come back) or passed a pole beside a root: march the stretch again in steps an
+            # eighth as long
+            elif not crossed and turned_twice(f, g, fb, gb):
                 finer = max(min_step, (tb - t) / 8.0)
                 if finer < (creep if t < pole else max_step) and tb - t > 8.0 * tol:
                     pole, creep = (max(pole, tb) if t < pole else tb), finer
