@@ -1,6 +1,7 @@
 """hard scenes → each method's missed first hits against a dense reference march, and its march time, side by side.
 
-`python -m bench.hard_scenes [--size N] [--repeats N] [--scenes a,b] [--quick] [--timing]`
+`python -m bench.hard_scenes [--size N] [--repeats N] [--scenes a,b] [--quick] [--timing] [--threads]`;
+in the benchmark suite as the part "hard" (`python -m bench --parts hard`, `run`) and in `--stress`.
 
 The scenes where marching goes wrong: gyroid lattices cut by a sphere or a
 box (thin walls at 20-30 periods across the scene), a CSG difference (a
@@ -20,6 +21,8 @@ the default replaced (bench/baselines/bisection.py, run directly on the
 rays); `certified`, the default (fsurf.frustum; polynomials first go to the
 exact solver, its fallback rays to the frustum marcher). Times are the
 median march seconds of `--repeats` renders timed in turns after a warm-up.
+`--threads` (and the part's second table): the lattice in a sphere marched
+on 1 thread and on 2 (numba.set_num_threads), in turns, and the ratio.
 """
 
 from __future__ import annotations
@@ -36,10 +39,12 @@ import numpy as np
 from numba import njit, prange
 
 import fsurf
+from bench.report import Column, Table, markdown
 
 DENSE_STEP = 1e-4  # the reference's step, as a share of the scene size (the box diagonal)
 MISS_TOL = 1e-6  # a method's hit this much (of the scene size) beyond the reference's is a missed first hit
 REFINE = 80  # bisections of the reference's first sign change: to the last bit
+SERIAL_RAYS = 64 * 64  # up to this many rays the reference marches on one thread (it compiles faster)
 
 
 # --- the scenes, with their fields written out for the reference ------------------------------
@@ -158,10 +163,11 @@ SCENES = [
 # --- the reference ----------------------------------------------------------------------------
 
 
-def _dense(field_fn):
-    """A compiled dense march for one field: first sign changes at a fixed step, bisected REFINE times."""
+def _dense(field_fn, parallel: bool):
+    """A compiled dense march for one field: first sign changes at a fixed step, bisected REFINE times.
+    One thread (`parallel` False) compiles in a third of the time: what a small image wants."""
 
-    @njit(parallel=True, error_model="numpy")
+    @njit(parallel=parallel, error_model="numpy")
     def march(o, d, t0, t1, step, out):
         for i in prange(o.shape[0]):
             out[i] = math.inf
@@ -213,11 +219,12 @@ def reference(scene: Scene, origins: np.ndarray, directions: np.ndarray) -> tupl
     o, d = origins.reshape(-1, 3), directions.reshape(-1, 3)
     t0 = np.where(inside, t0, 1.0).reshape(-1)
     t1 = np.where(inside, t1, 0.0).reshape(-1)
-    if scene.name not in _marchers:
-        _marchers[scene.name] = _dense(scene.field)
+    key = (scene.name, o.shape[0] > SERIAL_RAYS)
+    if key not in _marchers:
+        _marchers[key] = _dense(scene.field, parallel=key[1])
     out = np.empty(o.shape[0])
     start = time.perf_counter()
-    _marchers[scene.name](np.ascontiguousarray(o), np.ascontiguousarray(d), t0, t1, DENSE_STEP * scene.size, out)
+    _marchers[key](np.ascontiguousarray(o), np.ascontiguousarray(d), t0, t1, DENSE_STEP * scene.size, out)
     return out.reshape(shape), time.perf_counter() - start
 
 
@@ -316,21 +323,76 @@ def _judge(row: Row, t: np.ndarray, ref: np.ndarray, size: float, evals, interva
     row.evals, row.interval_evals, row.unproven = evals, interval_evals, unproven
 
 
-def table(rows: list[Row], infos: dict, pixels: int, repeats: int) -> str:
-    lines = [
-        f"| scene | method | march s ({pixels}², median of {repeats}) | missed first hits | earlier than reference "
-        "| unproven pixels | evals/ray | interval evals/ray |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+COLUMNS = [
+    Column("scene", "scene"),
+    Column("method", "method"),
+    Column("march_s", "march s", ".4f"),
+    Column("missed", "missed first hits", "d"),
+    Column("missed_share", "missed share", ".2%"),
+    Column("earlier", "earlier than reference", "d"),
+    Column("unproven", "unproven pixels", "d"),
+    Column("evals", "evals/ray", ".1f"),
+    Column("interval_evals", "interval evals/ray", ".1f"),
+]
+
+
+def as_dict(row: Row, info: dict) -> dict:
+    """One row of the table: what a method did on a scene, against the reference."""
+    return {
+        "scene": row.scene,
+        "method": row.method,
+        "march_s": statistics.median(row.seconds) if row.seconds else None,
+        "missed": row.missed,
+        "missed_share": row.missed / max(1, info["reference_hits"]),
+        "earlier": row.earlier,
+        "hits": row.hits,
+        "reference_hits": info["reference_hits"],
+        "unproven": None if row.unproven is None else round(row.unproven * info["pixels"]),
+        "evals": row.evals,
+        "interval_evals": row.interval_evals,
+    }
+
+
+def notes(pixels: int, repeats: int, infos: dict) -> list[str]:
+    return [
+        f"{pixels}², march seconds: median of {repeats} renders per method, timed in turns after a warm-up "
+        f"(load average {_load()} on {os.cpu_count()} cores at the end). Reference: a dense float64 march at "
+        f"{DENSE_STEP:g} of the scene size (box diagonal), its first sign change bisected to the last bit; "
+        f"missed: its root more than {MISS_TOL:g} of the scene size before the method's hit, or no hit; earlier: "
+        "the method's hit that far before the reference's (a root the dense march stepped over, or a false hit). "
+        "Reference hits: " + ", ".join(f"{name} {info['reference_hits']}" for name, info in infos.items()) + ".",
+        "old certified: the per-ray interval bisection marcher the default replaced (bench/baselines/bisection.py); "
+        "p0: `set polynomial=0` (marched, not solved); unproven: pixels the certified marcher answered by dense "
+        "stepping when a proof ran out of work (counted, never a silent miss).",
     ]
-    for row in rows:
-        info = infos[row.scene]
-        unproven = "-" if row.unproven is None else f"{row.unproven * info['pixels']:.0f}"
-        lines.append(
-            f"| {row.scene} | {row.method} | {statistics.median(row.seconds):.4f} | {row.missed} "
-            f"({row.missed / max(1, info['reference_hits']):.2%}) | {row.earlier} | {unproven} | {row.evals:.1f} "
-            f"| {row.interval_evals:.1f} |"
-        )
-    return "\n".join(lines)
+
+
+def _load() -> str:
+    try:
+        return " ".join(f"{v:.1f}" for v in os.getloadavg())
+    except (AttributeError, OSError):
+        return "unknown"
+
+
+def misses(chosen, pixels: int, repeats: int, methods, log=print, leave_out=frozenset()) -> Table:
+    """The table of every method on every chosen scene; (scene name, method) pairs in `leave_out` are not run."""
+    from bench.scenes import exact_missing
+
+    title = f"Hard scenes: missed first hits against a dense reference march ({pixels}x{pixels})"
+    if exact_missing():
+        return Table(title, COLUMNS, skipped=exact_missing())
+    rows, infos = [], {}
+    for scene in chosen:
+        mine = [m for m in methods if (scene.name, m) not in leave_out]
+        found, info = compare(scene, pixels, repeats, mine)
+        rows += [as_dict(row, info) for row in found]
+        infos[scene.name] = info
+        log(f"  {scene.name}: reference {info['reference_s']:.1f} s, {info['reference_hits']} hits")
+    table = Table(title, COLUMNS, rows, notes(pixels, repeats, infos))
+    left = [f"{m} on {name}" for name, m in sorted(leave_out) if any(s.name == name for s in chosen)]
+    if left and any(m in methods for _, m in leave_out):
+        table.notes.append(f"Left out of this run (minutes a frame): {', '.join(left)}; `python -m bench.hard_scenes`.")
+    return table
 
 
 TIMED = {
@@ -370,36 +432,88 @@ def timing(repeats: int = 3, methods=("robust", "certified")) -> str:
     return "\n".join(lines)
 
 
+def thread_scaling(pixels: int, repeats: int, methods=("robust", "certified"), scene=None) -> Table:
+    """One scene (the lattice in a sphere) marched on 1 thread and on 2, in turns: march seconds and their ratio."""
+    import numba
+
+    scene = scene or SCENES[0]
+    most = numba.get_num_threads()
+    counts = sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)})
+    times = {(m, n): [] for m in methods for n in counts}
+    load_before = _load()
+    try:
+        for m in methods:
+            scene.render(pixels, method=m)  # compile or load the kernels, untimed
+        for k in range(repeats):
+            for m in methods:
+                for n in counts if k % 2 else reversed(counts):
+                    numba.set_num_threads(n)
+                    times[m, n].append(scene.render(pixels, method=m).stats["march_s"])
+    finally:
+        numba.set_num_threads(most)
+    rows = []
+    for m in methods:
+        row = {"scene": scene.name, "method": m, "pixels": f"{pixels}²"}
+        for n in counts:
+            row[f"march_{n}"] = statistics.median(times[m, n])
+        row["ratio"] = row["march_1"] / row[f"march_{counts[-1]}"]
+        rows.append(row)
+    columns = [Column("scene", "scene"), Column("method", "method"), Column("pixels", "pixels")]
+    columns += [Column(f"march_{n}", f"march s, {n} thread{'s' if n > 1 else ''}", ".4f") for n in counts]
+    columns.append(Column("ratio", f"1 -> {counts[-1]} threads", ".2f"))
+    note = (
+        f"numba.set_num_threads 1 and {counts[-1]} in turns, medians of {repeats} marches (stats march_s) after a "
+        f"warm-up; {os.cpu_count()} cores, load average {load_before} before and {_load()} after (1, 5, 15 min): "
+        "other work on the machine takes cores from the 2-thread runs first."
+    )
+    return Table("Hard scenes: thread scaling on the lattice in a sphere", columns, rows, [note])
+
+
+SIZE, QUICK_SIZE = 128, 32
+REPEATS, QUICK_REPEATS = 3, 1
+SCALING_SIZE = 256
+METHODS = ("robust", "robust p0", "old certified", "certified", "certified p0")
+QUICK_METHODS = ("robust", "certified")
+QUICK_SCENES = ("lattice in a sphere (30x)", "sphere minus 3 cylinders")
+SLOW = frozenset({("Vielesing nonic", "old certified")})  # over a minute a frame at 128²: standalone runs only
+
+
+def quick_scenes() -> list[Scene]:
+    return [s for s in SCENES if s.name in QUICK_SCENES]
+
+
+def run(quick: bool = False, previous=None, log=print) -> list[Table]:
+    """The benchmark part "hard": every method's missed first hits and march time on every hard scene,
+    then the lattice's 1 → 2 thread scaling; with `quick`, two scenes at 32², robust and certified only."""
+    if quick:
+        return [misses(quick_scenes(), QUICK_SIZE, QUICK_REPEATS, QUICK_METHODS, log)]
+    table = misses(SCENES, SIZE, REPEATS, METHODS, log, leave_out=SLOW)
+    return [table, thread_scaling(SCALING_SIZE, REPEATS)]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.hard_scenes", description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenes", default="", help="comma-separated words of scene names to run (default: all)")
-    parser.add_argument("--methods", default="robust,robust p0,old certified,certified,certified p0")
+    parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--quick", action="store_true", help="64², 1 repeat")
     parser.add_argument("--timing", action="store_true", help="only the issue's timed scenes at 512² and 500²")
+    parser.add_argument("--threads", action="store_true", help="only the lattice's 1 → 2 thread scaling at --size")
     args = parser.parse_args(argv)
     if args.timing:
-        print(f"load average {' '.join(f'{v:.1f}' for v in os.getloadavg())} before")
+        print(f"load average {_load()} before")
         print(timing(args.repeats))
-        print(f"load average {' '.join(f'{v:.1f}' for v in os.getloadavg())} after")
+        print(f"load average {_load()} after")
+        return 0
+    if args.threads:
+        print(markdown(thread_scaling(args.size, args.repeats)))
         return 0
     pixels, repeats = (64, 1) if args.quick else (args.size, args.repeats)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     words = [w.strip().lower() for w in args.scenes.split(",") if w.strip()]
     chosen = [s for s in SCENES if not words or any(w in s.name.lower() for w in words)]
-    rows, infos = [], {}
-    for scene in chosen:
-        found, info = compare(scene, pixels, repeats, methods)
-        rows += found
-        infos[scene.name] = info
-        print(f"  {scene.name}: reference {info['reference_s']:.1f} s, {info['reference_hits']} hits", flush=True)
-    print(table(rows, infos, pixels, repeats))
-    print(f"\nload average {' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
-    print(
-        f"\nReference: dense march at {DENSE_STEP:g} of the scene size; missed: its root more than {MISS_TOL:g} of "
-        "the scene size before the method's hit (or no hit)."
-    )
+    print(markdown(misses(chosen, pixels, repeats, methods, log=lambda line: print(line, flush=True))))
     return 0
 
 

@@ -1,6 +1,6 @@
 """command line → the benchmark parts in order, their tables printed, and CSV, plot and RESULTS.md written.
 
-    python -m bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip] [--csv FILE] [--plot FILE.png]
+    python -m bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip,hard] [--csv FILE] [--plot FILE.png]
                     [--results FILE.md]
 
 A full run of every part writes bench/RESULTS.md and bench/pareto.png unless
@@ -16,7 +16,7 @@ import os
 import time
 from pathlib import Path
 
-PARTS = ("paper", "pareto", "mesh", "latency", "scaling", "skip")
+PARTS = ("paper", "pareto", "mesh", "latency", "scaling", "skip", "hard")
 MODULES = {
     "paper": "bench.paper_table",
     "pareto": "bench.pareto",
@@ -24,6 +24,7 @@ MODULES = {
     "latency": "bench.latency",
     "scaling": "bench.scaling",
     "skip": "bench.skipping",
+    "hard": "bench.hard_scenes",
     "kernels": "bench.kernel_costs",  # not in a default run (minutes of timing): `--parts kernels`
     "stress": "bench.stress",  # not in a default run: `--stress`
     "inputs": "bench.inputs",  # not in a default run (minutes, gigabytes): `--parts inputs`
@@ -115,6 +116,7 @@ def write_markdown(results: dict, path: Path, plot: Path | None, quick: bool, se
         "latency": "## 4. Latency",
         "scaling": "## 5. Scaling",
         "skip": "## 6. Skipping work a scene does not need",
+        "hard": "## 8. Hard scenes: missed first hits per method (issue 16)",
         "stress": "## Stress cases",
         "inputs": "## 7. Big inputs",
     }

@@ -3,7 +3,11 @@
 `fsurf bench --stress` (or `--parts stress`): the ugly equations of the
 stress suite (tests/stress/) rendered by every method and step setting, with
 the share of exact hit pixels each misses on the thin-feature cases (rays
-within 1e-4 of the scene size of a silhouette are not counted).
+within 1e-4 of the scene size of a silhouette are not counted), then the hard
+scenes of bench.hard_scenes (gyroid lattices in a sphere and in a box, a CSG
+difference, Barth's sextic, the Vielesing nonic: abs/max/min with high
+frequencies, high degrees) with the first hits each method misses against a
+dense reference march.
 """
 
 from __future__ import annotations
@@ -72,8 +76,17 @@ def _evals(r) -> float:
     return r.stats["evals_per_ray_mean"] + r.stats.get("interval_evals_per_ray_mean", 0.0)
 
 
+def hard(quick: bool, pixels: int, log=print) -> Table:
+    """The hard scenes' missed first hits per method (robust, certified) against a dense reference march;
+    with `quick`, two of them."""
+    from bench import hard_scenes
+
+    chosen = hard_scenes.quick_scenes() if quick else hard_scenes.SCENES
+    return hard_scenes.misses(chosen, pixels, 1, METHODS[:2], log)
+
+
 def run(quick: bool = False, previous=None, log=print, pixels: int | None = None) -> list[Table]:
-    """The two tables at 160² (64² with `quick`, or `pixels`: the smoke test's tiny size)."""
+    """The three tables at 160² (64² with `quick`, or `pixels`: the smoke test's tiny size)."""
     pixels = pixels or (64 if quick else 160)
     cost = Table(
         "Stress cases: what each costs",
@@ -111,7 +124,7 @@ def run(quick: bool = False, previous=None, log=print, pixels: int | None = None
     ex = exact()
     if ex is None:
         thin.skipped = exact_missing()
-        return [cost, thin]
+        return [cost, thin, hard(quick, pixels, log)]
     for case, (equation, box, eye, depth_of, sdf) in _thin_cases(ex).items():
         for method in METHODS:
             for step in STEPS if method != "certified" else (None,):
@@ -136,4 +149,4 @@ def run(quick: bool = False, previous=None, log=print, pixels: int | None = None
     note = "certified counts point and interval evaluations together; it has no step limits"
     cost.notes.append(note)
     thin.notes.append(note)
-    return [cost, thin]
+    return [cost, thin, hard(quick, pixels, log)]

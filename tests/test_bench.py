@@ -85,13 +85,18 @@ def test_the_stress_part_holds_the_readme_s_miss_table():
     certified misses nothing, and monotone misses the double root entirely."""
     from bench import stress
 
-    cost, thin = stress.run(quick=True, pixels=24, log=lambda *args: None)
+    cost, thin, hard = stress.run(quick=True, pixels=24, log=lambda *args: None)
     assert cost.rows and all(row["evals"] > 0 and row["frame_s"] > 0 for row in cost.rows)
     cases = {row["case"] for row in thin.rows}
     assert len(cases) == 3 and not thin.skipped
     for row in thin.rows:
         expected = 1.0 if row["method"] == "monotone" and row["case"].startswith("double root") else 0.0
         assert row["missed"] == expected, row
+    assert {row["method"] for row in hard.rows} == {"robust", "certified"} and len(hard.rows) == 4
+    for row in hard.rows:
+        assert row["reference_hits"] > 0, row
+        if row["method"] == "certified":
+            assert row["missed"] == 0 and row["earlier"] == 0, row
     assert {(row["method"], row["max_step"]) for row in thin.rows} == {
         ("robust", 1 / 50),
         ("robust", 1 / 10),
@@ -99,6 +104,17 @@ def test_the_stress_part_holds_the_readme_s_miss_table():
         ("monotone", 1 / 50),
         ("monotone", 1 / 10),
     }
+
+
+def test_the_hard_part_counts_each_method_s_missed_first_hits(results):
+    """The quick hard part: the lattice in a sphere and the CSG difference at 32², robust and certified,
+    each judged against the dense reference; the default marcher misses none."""
+    table = results["hard"][0]
+    assert {row["scene"] for row in table.rows} == {"lattice in a sphere (30x)", "sphere minus 3 cylinders"}
+    for row in table.rows:
+        assert row["reference_hits"] > 0 and row["march_s"] > 0, row
+        if row["method"] == "certified":
+            assert row["missed"] == 0 and row["unproven"] == 0, row
 
 
 def test_bench_stress_runs_only_the_stress_part(monkeypatch):
