@@ -1,6 +1,6 @@
 """scenes → POV-Ray's isosurface and fsurf on the same rays: times, missed first hits, depth errors, in one table.
 
-`python -m bench.povray [--quick]`. Each scene (the bounded eggcrate at 256²
+`python -m bench.povray [--quick] [--hard [--size N] [--scenes a,b]]`. Each scene (the bounded eggcrate at 256²
 and 512², a gyroid lattice in a sphere, a torus) is rendered by POV-Ray
 (bench.baselines.povray) at its default accuracy and max_gradient, again at
 the max_gradient it reports having found, again after following its advice
@@ -10,6 +10,9 @@ methods; every depth image is compared with one reference on the same rays
 (a dense float64 march, or the closed form where tests/exact.py has one).
 Then the whole-process time of POV-Ray writing a lit 256² eggcrate PNG
 (issue 19's comparison), beside POV-Ray's fixed cost and `fsurf render`'s.
+Then (`hard`, alone with `--hard`) bench.hard_scenes' scenes: POV-Ray at its
+defaults and at the max_gradient it reports, beside fsurf robust and
+certified, against that module's dense reference march.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -213,6 +217,126 @@ def _fsurf_rows(spec, pixels, ref, repeats) -> list[dict]:
     return rows
 
 
+# --- the hard scenes (bench.hard_scenes) --------------------------------------------
+
+HARD_SIZE, QUICK_HARD_SIZE = 128, 32
+HARD_SETTLE_S = 120.0  # no more reruns at the reported max_gradient once one POV-Ray render takes this long
+
+
+@dataclass(frozen=True)
+class _HardRef:
+    origins: np.ndarray
+    directions: np.ndarray
+    depth: np.ndarray
+
+
+def hard_spec(scene) -> Spec:
+    """A bench.hard_scenes scene as a Spec (its field is numba's, used only by the reference march there)."""
+    return Spec(scene.name, scene.equation, scene.bounds, scene.field, camera=dict(scene.camera))
+
+
+def _hard_reference(scene, pixels: int) -> _HardRef:
+    """bench.hard_scenes' dense reference march on the rays fsurf (and the POV-Ray camera) cast."""
+    from bench import hard_scenes
+
+    o, d = scene_rays(spec_text(hard_spec(scene)), pixels, pixels)
+    depth, _ = hard_scenes.reference(scene, o, d)
+    return _HardRef(o, d, depth)
+
+
+def _hard_pov_rows(spec, pixels, ref, repeats) -> tuple[list[dict], list[str]]:
+    """POV-Ray at its defaults, then rerun at each max_gradient it reports while it warns of holes."""
+    text = spec_text(spec)
+    done = povray_render(text, pixels, pixels, repeats=repeats)
+    runs, given = [("POV-Ray default", MAX_GRADIENT, done)], MAX_GRADIENT
+    notes = []
+    while done.advice == "holes" and len(runs) <= SETTLE_ROUNDS and done.seconds < HARD_SETTLE_S:
+        given = done.max_gradient
+        done = povray_render(text, pixels, pixels, max_gradient=given, repeats=repeats)
+        runs.append(("POV-Ray at reported" if len(runs) == 1 else "POV-Ray settled", given, done))
+    if len(runs) > 2:  # the reruns between the first at the reported value and the last: a note, not rows
+        notes.append(
+            f"{spec.name} {pixels}²: given → largest reported: "
+            + ", ".join(f"{g:.4g} → {_reported(r)}" for _, g, r in runs)
+            + (" (still warning of holes)" if runs[-1][2].advice == "holes" else "")
+        )
+        runs = [runs[0], runs[1], runs[-1]]
+    sampled = sampled_gradient_of(text)
+    if runs[-1][2].seconds < HARD_SETTLE_S:
+        runs.append(("POV-Ray at sampled max |∇F|", sampled, None))
+    else:
+        notes.append(f"{spec.name} {pixels}²: not rerun at the sampled max |∇F| {sampled:.4g} (too slow)")
+    rows = []
+    for name, g, r in runs:
+        r = r or povray_render(text, pixels, pixels, max_gradient=g, repeats=repeats)
+        values = dict(max_gradient=g, wall_s=r.seconds, own_s=r.trace_seconds, reported=_reported(r))
+        rows.append(_row(spec, pixels, name, r.depth, ref.depth, **values))
+    return rows, notes
+
+
+def sampled_gradient_of(text: str, grid: int = GRADIENT_GRID) -> float:
+    """`sampled_gradient` for scene text: F sampled on a grid³ of its box by fsurf's own kernel."""
+    from fsurf.app.sampling import sample
+
+    data, box = sample(text, grid)
+    steps = [(hi - lo) / (grid - 1) for lo, hi in box]
+    with np.errstate(all="ignore"):
+        gradient = np.sqrt(sum(g * g for g in np.gradient(data, *steps)))
+    return float(np.nanmax(gradient))
+
+
+def hard(pixels: int = HARD_SIZE, repeats: int = 1, chosen=None, log=print) -> Table:
+    """POV-Ray's isosurface on bench.hard_scenes' scenes, beside fsurf robust and certified, on the same rays,
+    all judged against hard_scenes' dense reference march; skipped where `povray` is not on the PATH."""
+    from bench import hard_scenes
+
+    columns = [
+        Column("scene", "scene"),
+        Column("renderer", "renderer"),
+        Column("max_gradient", "max_gradient", ".4g"),
+        Column("wall_s", "wall s", ".3f"),
+        Column("own_s", "trace/march s", ".3f"),
+        Column("reported", "reports"),
+        Column("missed_n", "missed first hits", "d"),
+        Column("missed", "missed share", ".3%"),
+        Column("early", "early hits", ".3%"),
+        Column("err_median", "err median / S", ".2e"),
+        Column("err_p99", "err p99 / S", ".2e"),
+        Column("err_max", "err max / S", ".2e"),
+    ]
+    table = Table(f"POV-Ray's isosurface on the hard scenes ({pixels}x{pixels})", columns)
+    table.skipped = povray_missing() or exact_missing()
+    if table.skipped:
+        return table
+    for scene in chosen or hard_scenes.SCENES:
+        spec = hard_spec(scene)
+        log(f"{spec.name} {pixels}²: reference", flush=True)
+        ref = _hard_reference(scene, pixels)
+        log(f"{spec.name} {pixels}²: POV-Ray", flush=True)
+        rows, notes = _hard_pov_rows(spec, pixels, ref, repeats)
+        table.rows += rows
+        table.notes += notes
+        log(f"{spec.name} {pixels}²: fsurf", flush=True)
+        table.rows += _fsurf_rows(spec, pixels, ref, max(repeats, 3))
+    for row in table.rows:
+        row["size"] = f"{pixels}²"
+    table.notes.append(
+        f"POV-Ray {_povray_version()}, accuracy {ACCURACY} (its default), +WT{os.cpu_count()}, F translated by "
+        "bench.baselines.povray (abs, max, min, sqrt, sin, cos and the nonic's powers as POV-Ray functions); "
+        f"medians of {repeats} POV-Ray processes and {max(repeats, 3)} fsurf renders. 'default': max_gradient "
+        f"{MAX_GRADIENT}; 'at reported': the max_gradient its first run said it found; 'settled': rerun at each "
+        f"reported value while it warns of holes (at most {SETTLE_ROUNDS} times, none once a render takes "
+        f"{HARD_SETTLE_S:g} s); 'sampled max |∇F|': the largest gradient on a {GRADIENT_GRID}³ grid of the box "
+        "(central differences of fsurf's samples), what an informed user would give. Judged against "
+        "bench.hard_scenes' dense reference march on the same rays "
+        f"(step {hard_scenes.DENSE_STEP:g} S); missed: the renderer has no hit or one more than {TOL:g} S beyond "
+        f"the reference's (POV-Ray's hits lie up to accuracy = {ACCURACY} beyond the surface, so a tighter "
+        f"tolerance would count them all); err: over the pixels within {TOL:g} S. S = the box diagonal. Load "
+        "average at the end: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()) + "."
+    )
+    return table
+
+
 def latency(repeats: int) -> list[str]:
     """Whole-process seconds: POV-Ray writing a lit 256² eggcrate PNG, an empty POV-Ray scene, `fsurf render`."""
     text = spec_text(scenes.EGGCRATE)
@@ -314,12 +438,22 @@ def _povray_version() -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.povray", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="64² images, one repeat (a smoke test)")
+    parser.add_argument("--hard", action="store_true", help="only the hard scenes (bench.hard_scenes)")
+    parser.add_argument("--size", type=int, default=None, help=f"the hard scenes' size (default {HARD_SIZE})")
+    parser.add_argument("--scenes", default="", help="comma-separated words of hard scene names (default: all)")
     args = parser.parse_args(argv)
+    log = lambda *a, **k: print(*a, file=sys.stderr, **k)  # noqa: E731
     cases, repeats = (QUICK_CASES, QUICK_REPEATS) if args.quick else (CASES, REPEATS)
-    table = measure(cases, repeats, log=lambda *a, **k: print(*a, file=sys.stderr, **k))
-    print(markdown(table))
-    if povray_missing() is None:
-        print("\n".join(latency(repeats)))
+    if not args.hard:
+        print(markdown(measure(cases, repeats, log=log)))
+        if povray_missing() is None:
+            print("\n".join(latency(repeats)))
+    from bench import hard_scenes
+
+    words = [w.strip().lower() for w in args.scenes.split(",") if w.strip()]
+    chosen = [s for s in hard_scenes.SCENES if not words or any(w in s.name.lower() for w in words)]
+    pixels = args.size or (QUICK_HARD_SIZE if args.quick else HARD_SIZE)
+    print(markdown(hard(pixels, 1, chosen, log=log)))
     return 0
 
 

@@ -203,3 +203,26 @@ def test_with_povray_the_table_has_its_rows():
     assert {"POV-Ray default", "POV-Ray at sampled max |∇F|", "fsurf robust", "fsurf certified"} <= set(rows)
     assert rows["POV-Ray at sampled max |∇F|"]["missed"] == 0
     assert 0 < rows["POV-Ray at sampled max |∇F|"]["err_max"] * scenes.SPHERE.size <= povray.ACCURACY * 1.01
+
+
+def _csg():
+    from bench import hard_scenes
+
+    return next(s for s in hard_scenes.SCENES if s.name == "sphere minus 3 cylinders")
+
+
+def test_the_hard_scenes_table_is_skipped_cleanly_without_povray(monkeypatch):
+    monkeypatch.setattr(table, "povray_missing", lambda: "skipped: needs POV-Ray")
+    done = table.hard(16, 1, [_csg()], log=lambda *a, **k: None)
+    assert done.skipped == "skipped: needs POV-Ray" and not done.rows
+
+
+@needs_povray
+def test_povray_on_a_hard_scene_meets_the_dense_reference():
+    """At the sampled max |∇F| POV-Ray finds every first hit of the CSG difference on fsurf's rays: the
+    translated F, the camera and the reference agree; fsurf's default misses none either."""
+    done = table.hard(16, 1, [_csg()], log=lambda *a, **k: None)
+    rows = {row["renderer"]: row for row in done.rows}
+    assert list(rows)[0] == "POV-Ray default" and {"fsurf robust", "fsurf certified"} <= set(rows)
+    assert rows["POV-Ray at sampled max |∇F|"]["missed_n"] == 0
+    assert rows["fsurf certified"]["missed_n"] == 0 and rows["fsurf certified"]["err_max"] < 1e-6
