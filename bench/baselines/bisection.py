@@ -26,12 +26,16 @@ cost of more evaluations than the robust marcher needs.
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import os
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from numba import njit, prange, types
 
+from fsurf import jitcache
 from fsurf.jitcache import Entry
 from fsurf.kernels.inclusion import down, iadd, imul, up
 from fsurf.kernels.signatures import interval_type, surface_type
@@ -187,7 +191,32 @@ def _signature():
     )
 
 
-ENTRY = Entry("bisection baseline marcher", _march_certified, _signature, estimate_s=8.0)
+def cache_folder(source: bytes | None = None) -> Path:
+    """Where numba caches this marcher: a folder of fsurf's cache named by this file's source and fsurf's
+    compiled modules' digest, so a change to either (this file is not among fsurf.jitcache's
+    COMPILED_MODULES) compiles it afresh rather than loading stale machine code."""
+    source = Path(__file__).read_bytes() if source is None else source
+    digest = hashlib.sha256(source + jitcache.sources_digest().encode()).hexdigest()[:16]
+    base = os.environ.get("NUMBA_CACHE_DIR")  # where fsurf's own compiled modules go too, when the user set it
+    return (Path(base) if base else jitcache.cache_dir() / "numba") / f"bench-bisection-{digest}"
+
+
+class _OwnCacheEntry(Entry):
+    """An Entry whose dispatcher caches in `cache_folder()` (numba fixes the folder when it decorates)."""
+
+    @functools.cached_property
+    def dispatcher(self):
+        import numba
+
+        previous = numba.config.CACHE_DIR
+        numba.config.CACHE_DIR = str(cache_folder())
+        try:
+            return njit(parallel=True, cache=True, nogil=True, error_model="numpy")(self.function)
+        finally:
+            numba.config.CACHE_DIR = previous
+
+
+ENTRY = _OwnCacheEntry("bisection baseline marcher", _march_certified, _signature, estimate_s=8.0)
 
 
 def load() -> Callable:
