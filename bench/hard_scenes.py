@@ -264,6 +264,7 @@ class Row:
     seconds: list = field(default_factory=list)
     missed: int = 0
     earlier: int = 0
+    crossing: int = 0  # of the earlier hits, those where F changes sign: roots the dense reference stepped over
     hits: int = 0
     unproven: float | None = None
     evals: float = 0.0
@@ -288,6 +289,7 @@ def compare(scene: Scene, pixels: int, repeats: int, methods) -> tuple[list[Row]
             t, seconds, evals, interval_evals, unproven = _unpack(runs[method]())
             if k == 0:
                 _judge(rows[method], t, ref, scene.size, evals, interval_evals, unproven)
+                rows[method].crossing = crossings(scene, first.origins, first.directions, t, ref)
             else:
                 rows[method].seconds.append(seconds)
     info = {"reference_s": ref_s, "reference_hits": int(np.isfinite(ref).sum()), "pixels": pixels * pixels}
@@ -314,6 +316,20 @@ def _unpack(result):
     return result
 
 
+def crossings(scene: Scene, origins, directions, t: np.ndarray, ref: np.ndarray) -> int:
+    """How many of a method's hits earlier than the reference's are sign changes of F within MISS_TOL of
+    the scene size around them: a sliver thinner than the reference's step, not a false hit."""
+    tol = MISS_TOL * scene.size
+    with np.errstate(invalid="ignore"):
+        early = np.isfinite(t) & (~np.isfinite(ref) | (t < ref - tol))
+    found = 0
+    for index in np.argwhere(early):
+        o, d, hit = origins[tuple(index)], directions[tuple(index)], t[tuple(index)]
+        before, after = (scene.field.py_func(*(o + (hit + side * 0.5 * tol) * d)) for side in (-1, 1))
+        found += bool((before < 0) != (after < 0))
+    return found
+
+
 def _judge(row: Row, t: np.ndarray, ref: np.ndarray, size: float, evals, interval_evals, unproven) -> None:
     tol = MISS_TOL * size
     hit, ref_hit = np.isfinite(t), np.isfinite(ref)
@@ -330,6 +346,7 @@ COLUMNS = [
     Column("missed", "missed first hits", "d"),
     Column("missed_share", "missed share", ".2%"),
     Column("earlier", "earlier than reference", "d"),
+    Column("crossing", "of which F changes sign", "d"),
     Column("unproven", "unproven pixels", "d"),
     Column("evals", "evals/ray", ".1f"),
     Column("interval_evals", "interval evals/ray", ".1f"),
@@ -345,6 +362,7 @@ def as_dict(row: Row, info: dict) -> dict:
         "missed": row.missed,
         "missed_share": row.missed / max(1, info["reference_hits"]),
         "earlier": row.earlier,
+        "crossing": row.crossing,
         "hits": row.hits,
         "reference_hits": info["reference_hits"],
         "unproven": None if row.unproven is None else round(row.unproven * info["pixels"]),
@@ -359,7 +377,9 @@ def notes(pixels: int, repeats: int, infos: dict) -> list[str]:
         f"(load average {_load()} on {os.cpu_count()} cores at the end). Reference: a dense float64 march at "
         f"{DENSE_STEP:g} of the scene size (box diagonal), its first sign change bisected to the last bit; "
         f"missed: its root more than {MISS_TOL:g} of the scene size before the method's hit, or no hit; earlier: "
-        "the method's hit that far before the reference's (a root the dense march stepped over, or a false hit). "
+        "the method's hit that far before the reference's; of which F changes sign: F's signs "
+        f"{MISS_TOL:g} of the scene size apart around it differ (a sliver thinner than the reference's step, "
+        "which it stepped over; the rest are false hits or tangential touches). "
         "Reference hits: " + ", ".join(f"{name} {info['reference_hits']}" for name, info in infos.items()) + ".",
         "old certified: the per-ray interval bisection marcher the default replaced (bench/baselines/bisection.py); "
         "p0: `set polynomial=0` (marched, not solved); unproven: pixels the certified marcher answered by dense "

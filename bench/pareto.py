@@ -2,7 +2,8 @@
 
 Scenes with a known answer: a sphere (closed form), a torus (its quartic),
 Schwarz's P surface as fourier() of samples whose series is exact (when fsurf
-has fourier()), and the bounded eggcrate against a dense float64 march. Each
+has fourier()), the bounded eggcrate and (in full runs) issue 16's gyroid
+lattice in a sphere against a dense float64 march. Each
 is rendered under a sweep of max_step, min_step, tol, method and aa; every
 point records time per frame, evaluations per ray, depth error (median, 99th
 percentile, maximum, as a fraction of the scene size) and the share of pixels
@@ -11,7 +12,7 @@ form, the edge (coverage) error of the antialiased alpha is measured too,
 against 8×8 exact samples per pixel.
 
 Each point claims a bound it must meet (the smoke test checks it): `robust`
-refines every root to `tol`, so its median depth error stays below tol;
+and `certified` refine every root to `tol`, so their median depth error stays below tol;
 `monotone` stops within one step past the root, so below max_step; `newton`
 may converge to any root on the ray and claims nothing.
 """
@@ -48,7 +49,7 @@ class Point:
 
     def claim(self) -> float | None:
         """The median depth error (fraction of the scene size) this point promises, None for none."""
-        if self.method == "robust":
+        if self.method in ("robust", "certified"):
             return self.relative.get("tol", TOL)
         if self.method == "monotone":
             return self.relative.get("max_step", MAX_STEP)
@@ -66,7 +67,7 @@ def sweep(quick: bool) -> list[Point]:
             Point("monotone", "default"),
             Point("monotone", "max_step 1/200", {"max_step": 1 / 200}),
         ]
-    points = [Point("robust", "default")]
+    points = [Point("robust", "default"), Point("certified", "default")]
     points += [Point("robust", f"tol {t:g}", {"tol": t}) for t in (1e-2, 1e-4, 1e-6, 1e-12)]
     points += [Point("robust", f"max_step 1/{round(1 / s)}", {"max_step": s}) for s in (1 / 5, 1 / 10, 1 / 20, 1 / 200)]
     points += [Point("robust", f"min_step {s:g}", {"min_step": s}) for s in (1e-3, 1e-4)]
@@ -81,8 +82,9 @@ def sweep(quick: bool) -> list[Point]:
     return points
 
 
-def pareto_scenes() -> tuple[list[scenes.Spec], list[str]]:
-    """The scenes with references, and notes on any left out."""
+def pareto_scenes(hard: bool = False) -> tuple[list[scenes.Spec], list[str]]:
+    """The scenes with references, and notes on any left out; `hard` adds the gyroid lattice in a sphere
+    (issue 16: thin walls at 30 periods, where robust's largest step misses first hits)."""
     specs, notes = [scenes.SPHERE, scenes.TORUS], []
     missing = scenes.fourier_missing()
     if missing is None:
@@ -90,6 +92,8 @@ def pareto_scenes() -> tuple[list[scenes.Spec], list[str]]:
     else:
         notes.append(f"Schwarz P as fourier(): {missing}")
     specs.append(scenes.EGGCRATE)
+    if hard:
+        specs.append(scenes.LATTICE)
     return specs, notes
 
 
@@ -128,7 +132,7 @@ def mark_front(rows: list[dict]) -> None:
 
 def run(quick: bool = False, previous=None, log=print) -> list[Table]:
     missing = scenes.exact_missing()
-    specs, notes = pareto_scenes()
+    specs, notes = pareto_scenes(hard=not quick)
     pixels = QUICK_SIZE if quick else SIZE
     repeats = QUICK_REPEATS if quick else REPEATS
     columns = [

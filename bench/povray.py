@@ -83,17 +83,7 @@ def compare(depth: np.ndarray, reference: np.ndarray, size: float, tol: float) -
 
 # --- the benchmark ---------------------------------------------------------------
 
-GYROID = Spec(
-    "gyroid lattice in a sphere",
-    "max(sqrt(x^2+y^2+z^2)*30 - 25, abs(sin(30x) cos(30y) + sin(30y) cos(30z) + sin(30z) cos(30x)) - 0.2) = 0",
-    (-1.0, 1.0),
-    lambda x, y, z: np.maximum(
-        np.sqrt(x * x + y * y + z * z) * 30 - 25,
-        np.abs(np.sin(30 * x) * np.cos(30 * y) + np.sin(30 * y) * np.cos(30 * z) + np.sin(30 * z) * np.cos(30 * x))
-        - 0.2,
-    ),
-    camera={"eye": (0.0, 0.0, 3.2), "fov": 36},
-)
+GYROID = scenes.LATTICE
 CASES = [(scenes.EGGCRATE, 256), (scenes.EGGCRATE, 512), (GYROID, 256), (scenes.TORUS, 256)]
 QUICK_CASES = [(scenes.EGGCRATE, 64), (GYROID, 64), (scenes.TORUS, 64)]
 METHODS = ("robust", "certified")

@@ -112,6 +112,17 @@ EGGCRATE = Spec(
     lambda x, y, z: np.sin(x) * np.sin(y) * np.sin(z) + 0.1,
 )
 EGGCRATE_UNBOUNDED = Spec("eggcrate unbounded", EGGCRATE.equation, None, EGGCRATE.field)
+LATTICE = Spec(
+    "gyroid lattice in a sphere",
+    "max(sqrt(x^2+y^2+z^2)*30 - 25, abs(sin(30x) cos(30y) + sin(30y) cos(30z) + sin(30z) cos(30x)) - 0.2) = 0",
+    (-1.0, 1.0),
+    lambda x, y, z: np.maximum(
+        np.sqrt(x * x + y * y + z * z) * 30 - 25,
+        np.abs(np.sin(30 * x) * np.cos(30 * y) + np.sin(30 * y) * np.cos(30 * z) + np.sin(30 * z) * np.cos(30 * x))
+        - 0.2,
+    ),
+    camera={"eye": (0.0, 0.0, 3.2), "fov": 36},
+)  # issue 16's hard scene (bench.hard_scenes has it and the others, with a compiled reference)
 
 
 @dataclass(frozen=True)

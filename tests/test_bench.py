@@ -95,8 +95,8 @@ def test_the_stress_part_holds_the_readme_s_miss_table():
     assert {row["method"] for row in hard.rows} == {"robust", "certified"} and len(hard.rows) == 4
     for row in hard.rows:
         assert row["reference_hits"] > 0, row
-        if row["method"] == "certified":
-            assert row["missed"] == 0 and row["earlier"] == 0, row
+        if row["method"] == "certified":  # its earlier hits are slivers the dense reference stepped over
+            assert row["missed"] == 0 and row["earlier"] == row["crossing"], row
     assert {(row["method"], row["max_step"]) for row in thin.rows} == {
         ("robust", 1 / 50),
         ("robust", 1 / 10),
@@ -114,7 +114,7 @@ def test_the_hard_part_counts_each_method_s_missed_first_hits(results):
     for row in table.rows:
         assert row["reference_hits"] > 0 and row["march_s"] > 0, row
         if row["method"] == "certified":
-            assert row["missed"] == 0 and row["unproven"] == 0, row
+            assert row["missed"] == 0 and row["unproven"] == 0 and row["earlier"] == row["crossing"], row
 
 
 def test_bench_stress_runs_only_the_stress_part(monkeypatch):
