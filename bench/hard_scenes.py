@@ -520,6 +520,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="64², 1 repeat")
     parser.add_argument("--timing", action="store_true", help="only the issue's timed scenes at 512² and 500²")
     parser.add_argument("--threads", action="store_true", help="only the lattice's 1 → 2 thread scaling at --size")
+    parser.add_argument(
+        "--slow", action="store_true", help="also old certified on the Vielesing nonic (minutes a frame at 128²)"
+    )
     args = parser.parse_args(argv)
     if args.timing:
         print(f"load average {_load()} before")
@@ -533,7 +536,9 @@ def main(argv=None) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     words = [w.strip().lower() for w in args.scenes.split(",") if w.strip()]
     chosen = [s for s in SCENES if not words or any(w in s.name.lower() for w in words)]
-    print(markdown(misses(chosen, pixels, repeats, methods, log=lambda line: print(line, flush=True))))
+    leave_out = frozenset() if args.slow else SLOW
+    table = misses(chosen, pixels, repeats, methods, log=lambda line: print(line, flush=True), leave_out=leave_out)
+    print(markdown(table))
     return 0
 
 
