@@ -411,7 +411,8 @@ def misses(chosen, pixels: int, repeats: int, methods, log=print, leave_out=froz
     table = Table(title, COLUMNS, rows, notes(pixels, repeats, infos))
     left = [f"{m} on {name}" for name, m in sorted(leave_out) if any(s.name == name for s in chosen)]
     if left and any(m in methods for _, m in leave_out):
-        table.notes.append(f"Left out of this run (minutes a frame): {', '.join(left)}; `python -m bench.hard_scenes`.")
+        left_out = ", ".join(left)
+        table.notes.append(f"Left out (minutes a frame): {left_out}; `python -m bench.hard_scenes --slow` runs it.")
     return table
 
 
