@@ -339,6 +339,7 @@ def _judge(row: Row, t: np.ndarray, ref: np.ndarray, size: float, evals, interva
     row.evals, row.interval_evals, row.unproven = evals, interval_evals, unproven
 
 
+METHODS_NAMED = ("robust", "old certified", "certified")  # whose names the notes explain by default
 COLUMNS = [
     Column("scene", "scene"),
     Column("method", "method"),
@@ -371,7 +372,15 @@ def as_dict(row: Row, info: dict) -> dict:
     }
 
 
-def notes(pixels: int, repeats: int, infos: dict) -> list[str]:
+def notes(pixels: int, repeats: int, infos: dict, methods=METHODS_NAMED) -> list[str]:
+    said = {
+        "old certified": "old certified: the per-ray interval bisection marcher the default replaced "
+        "(bench/baselines/bisection.py)",
+        "p0": "p0: `set polynomial=0` (marched, not solved)",
+        "certified": "unproven: pixels the certified marcher answered by dense stepping when a proof ran out of "
+        "work (counted, never a silent miss)",
+    }
+    named = [text for key, text in said.items() if any(m == key or m.endswith(" " + key) for m in methods)]
     return [
         f"{pixels}², march seconds: median of {repeats} renders per method, timed in turns after a warm-up "
         f"(load average {_load()} on {os.cpu_count()} cores at the end). Reference: a dense float64 march at "
@@ -381,9 +390,7 @@ def notes(pixels: int, repeats: int, infos: dict) -> list[str]:
         f"{MISS_TOL:g} of the scene size apart around it differ (a sliver thinner than the reference's step, "
         "which it stepped over; the rest are false hits or tangential touches). "
         "Reference hits: " + ", ".join(f"{name} {info['reference_hits']}" for name, info in infos.items()) + ".",
-        "old certified: the per-ray interval bisection marcher the default replaced (bench/baselines/bisection.py); "
-        "p0: `set polynomial=0` (marched, not solved); unproven: pixels the certified marcher answered by dense "
-        "stepping when a proof ran out of work (counted, never a silent miss).",
+        *(["; ".join(named) + "."] if named else []),
     ]
 
 
@@ -408,7 +415,7 @@ def misses(chosen, pixels: int, repeats: int, methods, log=print, leave_out=froz
         rows += [as_dict(row, info) for row in found]
         infos[scene.name] = info
         log(f"  {scene.name}: reference {info['reference_s']:.1f} s, {info['reference_hits']} hits")
-    table = Table(title, COLUMNS, rows, notes(pixels, repeats, infos))
+    table = Table(title, COLUMNS, rows, notes(pixels, repeats, infos, methods))
     left = [f"{m} on {name}" for name, m in sorted(leave_out) if any(s.name == name for s in chosen)]
     if left and any(m in methods for _, m in leave_out):
         left_out = ", ".join(left)
