@@ -1,6 +1,6 @@
 """hard scenes → each method's missed first hits against a dense reference march, and its march time, side by side.
 
-`python -m bench.hard_scenes [--size N] [--repeats N] [--scenes a,b] [--quick] [--timing] [--threads]`;
+`python -m bench.hard_scenes [--size N] [--repeats N] [--scenes a,b] [--quick] [--timing] [--threads] [--slow]`;
 in the benchmark suite as the part "hard" (`python -m bench --parts hard`, `run`) and in `--stress`.
 
 The scenes where marching goes wrong: gyroid lattices cut by a sphere or a
@@ -14,13 +14,16 @@ fixed-step march of the same equation written out by hand in Python
 the first sign change bisected to the last bit. A pixel's first hit is
 missed when the reference finds a root more than MISS_TOL of the scene size
 before the method's answer (or the method answers no hit); "earlier" counts
-the other way round (a root the dense march stepped over, or a false hit).
+the other way round (a root the dense march stepped over, or a false hit),
+and of those, the ones where F changes sign around the hit (`crossings`)
+are slivers thinner than the reference's step.
 
 Methods: `robust`; `old certified`, the per-ray interval bisection marcher
 the default replaced (bench/baselines/bisection.py, run directly on the
 rays); `certified`, the default (fsurf.frustum; polynomials first go to the
 exact solver, its fallback rays to the frustum marcher). Times are the
 median march seconds of `--repeats` renders timed in turns after a warm-up.
+Old certified on the nonic (minutes a frame) runs only with `--slow`.
 `--threads` (and the part's second table): the lattice in a sphere marched
 on 1 thread and on 2 (numba.set_num_threads), in turns, and the ratio.
 """
