@@ -74,6 +74,15 @@ def headlines(results: dict) -> list[str]:
                     f"depth error p99 {row['err_p99']:.1e}, hit/miss differs on {row['mismatch']:.2%}"
                     + (" (on the Pareto front)" if row.get("front") == "*" else "")
                 )
+    for t in results.get("hard", [])[:1]:
+        for scene in dict.fromkeys(row["scene"] for row in t.rows):
+            by = {row["method"]: row for row in t.rows if row["scene"] == scene}
+            if "robust" in by and "certified" in by:
+                r, c = by["robust"], by["certified"]
+                lines.append(
+                    f"- {scene}: robust misses {r['missed']} first hits ({r['missed_share']:.2%}) in "
+                    f"{r['march_s']:.4f} s, certified {c['missed']} in {c['march_s']:.4f} s"
+                )
     for t in results.get("mesh", []):
         for scene in dict.fromkeys(row["scene"] for row in t.rows):
             slower = [r for r in t.rows if r["scene"] == scene and r.get("mesh_over_fsurf", 0) > 1]
