@@ -117,6 +117,12 @@ def _renderer(spec: scenes.Spec, pixels: int, options: dict):
     return lambda: spec.render(pixels, **options)
 
 
+def lattice_point(point: Point) -> bool:
+    """Whether the lattice is swept at this point: not newton (thousands of evaluations a ray there, a minute
+    a frame at 128²) and not supersampled (aa buys edges, not the missed walls this scene is for)."""
+    return point.method != "newton" and point.aa == 1
+
+
 def mark_front(rows: list[dict]) -> None:
     """Set row["front"] to "*" where no other row is at least as good in time, p99 error and hit/miss."""
     keys = ("frame_s", "err_p99", "mismatch")
@@ -158,7 +164,7 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
         ref = scenes.reference(spec, pixels)
         cov = coverage(spec, pixels)
         size = spec.size
-        points = sweep(quick)
+        points = [p for p in sweep(quick) if spec is not scenes.LATTICE or lattice_point(p)]
         timed = frames({i: _renderer(spec, pixels, p.options(size)) for i, p in enumerate(points)}, repeats)
         for i, point in enumerate(points):
             m = timed[i]
@@ -182,6 +188,12 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
             table.rows.append(row)
         mark_front([row for row in table.rows if row["scene"] == spec.name])
         log(f"  pareto: {spec.name} done ({len(points)} points; reference {ref.seconds:.1f} s)")
+    if scenes.LATTICE in specs:
+        table.notes.append(
+            "The gyroid lattice in a sphere is swept without newton and aa; its dense reference (step 1e-4 S) itself "
+            "steps over a few walls thinner than its step, so an err max near 3e-2 on it is the reference's, for "
+            "every method that finds those walls (bench.hard_scenes checks F's sign around such hits)."
+        )
     table.notes += [
         "Errors are fractions of the scene size (the box diagonal), over pixels both hit; 'hit/miss differs' is over "
         "all pixels, silhouettes included. Settings are fractions of the scene size; the defaults are tol 1e-9, "
