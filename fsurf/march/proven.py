@@ -36,6 +36,7 @@ from __future__ import annotations
 import functools
 import math
 
+import numpy as np
 from numba import njit
 
 from fsurf.kernels.pruned import fdown as down
@@ -132,7 +133,9 @@ def decide_small(surface, ox, oy, oz, dx, dy, dz, p, a, b, tol, scale):
 def candidate(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol):
     """The robust marcher's first root in [u, v] (inf for none), whether F crosses zero there, and evals."""
     step = (v - u) / CANDIDATE_SPLITS
-    r, _, _, _, evals = _robust(surface, ox, oy, oz, dx, dy, dz, p, u, v, min(tol, step), step, tol, CANDIDATE_STEPS)
+    r, _, _, _, evals = _robust(
+        surface, ox, oy, oz, dx, dy, dz, p, u, v, min(tol, step), step, tol, np.int64(CANDIDATE_STEPS)
+    )
     if not r < math.inf:
         return math.inf, False, evals
     fl = at(surface, ox, oy, oz, dx, dy, dz, max(u, r - 2.0 * tol), p)[0]
@@ -145,7 +148,7 @@ def _safe(surface, ox, oy, oz, dx, dy, dz, p, u, b, tol):
     """The safe path over [u, b], where a proof ran out of work: dense robust steps (1/DENSE_STEPS of it), with
     the robust marcher's dip detection; (UNPROVEN_HIT or UNPROVEN_EMPTY, t, ∇F, point evals)."""
     step = max(tol, (b - u) / DENSE_STEPS)
-    t, gx, gy, gz, e = _robust(surface, ox, oy, oz, dx, dy, dz, p, u, b, min(tol, step), step, tol, 1 << 30)
+    t, gx, gy, gz, e = _robust(surface, ox, oy, oz, dx, dy, dz, p, u, b, min(tol, step), step, tol, np.int64(1 << 30))
     kind = UNPROVEN_HIT if t < math.inf else UNPROVEN_EMPTY
     return kind, t, gx, gy, gz, e
 
