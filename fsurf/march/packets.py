@@ -37,7 +37,7 @@ from numba import njit, prange, types
 from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
-from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, box_array, clip, finite
+from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments
 from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge
 
 BLOCK = 256  # rays a thread takes at a time: small, so that blocks can be handed out evenly
@@ -413,16 +413,9 @@ def march(
     """
     entry = load()
     rays = RayBatch(origins, directions)
-    n = rays.n
-    t, grad, evals = rays.empty(), rays.empty(3), rays.empty(dtype=np.int64)
-    exhausted = rays.empty(dtype=np.bool_)
-    box = box_array(bounds)
-    p = np.ascontiguousarray(params, dtype=np.float64)
-    s = settings.array()
-    if span is None:
-        starts, ends = np.full(n, -math.inf), np.full(n, math.inf)
-    else:
-        starts, ends = (np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in span)
+    t, grad, evals, exhausted = rays.outputs()
+    box, p, s = fixed_arguments(bounds, params, settings)
+    starts, ends = rays.spans(span)
     o, d = rays.origins, rays.directions
     previous = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(CHUNK_BLOCKS)
@@ -432,7 +425,7 @@ def march(
                   exhausted[c])  # fmt: skip
     finally:
         numba.set_parallel_chunksize(previous)
-    return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals), exhausted=rays.shaped(exhausted))
+    return rays.hits(t, grad, evals, exhausted)
 
 
 def enabled() -> bool:

@@ -91,6 +91,26 @@ class RayBatch:
         """An output array in the rays' own shape."""
         return a.reshape(*self.shape, *a.shape[1:])
 
+    def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What a per-ray marcher writes, one row per ray: t, ∇F, point evaluations, `exhausted` flags."""
+        return self.empty(), self.empty(3), self.empty(dtype=np.int64), self.empty(dtype=np.bool_)
+
+    def spans(self, span: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+        """(starts, ends), one per ray: the part of each segment that may hold a surface (all of it for None)."""
+        if span is None:
+            return np.full(self.n, -math.inf), np.full(self.n, math.inf)
+        starts, ends = span[0], span[1]
+        return tuple(np.ascontiguousarray(a, dtype=np.float64).reshape(self.n) for a in (starts, ends))
+
+    def hits(self, t, grad, evals, exhausted) -> Hits:
+        """A per-ray marcher's outputs as Hits in the rays' own shape."""
+        return Hits(self.shaped(t), self.shaped(grad), self.shaped(evals), exhausted=self.shaped(exhausted))
+
+
+def fixed_arguments(bounds, params: np.ndarray, settings: MarchSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(box, params, settings) as every compiled marcher takes them: the same for all of a march's chunks."""
+    return box_array(bounds), np.ascontiguousarray(params, dtype=np.float64), settings.array()
+
 
 # --- one ray at a time ---------------------------------------------------------------
 

@@ -42,7 +42,7 @@ from numba import njit, prange, types
 
 from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import surface_type
-from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, box_array, clip, finite, refine
+from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments, refine
 
 OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it rather than creep up
 EDGE_ITERS = 64  # bisection iterations to find where F stops being defined
@@ -353,17 +353,10 @@ def march(
         raise ValueError(f"{method!r} is not marched here (one of {', '.join(MARCHERS)})")
     entry = load(method)
     rays = RayBatch(origins, directions)
-    n = rays.n
-    t, grad, evals = rays.empty(), rays.empty(3), rays.empty(dtype=np.int64)
-    exhausted = rays.empty(dtype=np.bool_)
-    box = box_array(bounds)
-    p = np.ascontiguousarray(params, dtype=np.float64)
-    s = settings.array()
-    if span is None:
-        starts, ends = np.full(n, -math.inf), np.full(n, math.inf)
-    else:
-        starts, ends = (np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in span)
+    t, grad, evals, exhausted = rays.outputs()
+    box, p, s = fixed_arguments(bounds, params, settings)
+    starts, ends = rays.spans(span)
     o, d = rays.origins, rays.directions
     for c in rays.chunks(progress):
         entry(surface, o[c], d[c], starts[c], ends[c], box, p, s, t[c], grad[c], evals[c], exhausted[c])
-    return Hits(rays.shaped(t), rays.shaped(grad), rays.shaped(evals), exhausted=rays.shaped(exhausted))
+    return rays.hits(t, grad, evals, exhausted)

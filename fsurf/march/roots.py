@@ -35,7 +35,7 @@ from fsurf.jitcache import Entry
 from fsurf.kernels.polynomial import ROUNDING, PolynomialSurface
 from fsurf.kernels.signatures import along_type, surface_type
 from fsurf.march import robust
-from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, box_array, clip, finite
+from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments
 
 BLOCK = 64  # rays per block of the parallel loop: each block allocates its scratch arrays once
 STACK = 96  # pending pieces per ray: one per halving, and the march tolerance needs about 35
@@ -315,12 +315,9 @@ def march(
     """
     entry = load()
     rays = RayBatch(origins, directions)
-    t, grad, evals = rays.empty(), rays.empty(3), rays.empty(dtype=np.int64)
-    fell = rays.empty(dtype=np.bool_)
-    box = box_array(bounds)
-    p = np.ascontiguousarray(params, dtype=np.float64)
+    t, grad, evals, fell = rays.outputs()
+    box, p, s = fixed_arguments(bounds, params, settings)
     bern = solver.bernstein_matrix()
-    s = settings.array()
     rounding = solver.rounding()
     o, d = rays.origins, rays.directions
     for c in rays.chunks(progress, share=0.95):  # the fallback march takes the rest
