@@ -14,7 +14,7 @@
     fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
     fsurf view [scene.fsurf] [--port N] [--no-browser] [--data-root FOLDER] [--token T]
                [--max-pixels N] [--max-aa N] [--max-seconds S]
-    fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip] [--csv FILE] [--plot FILE.png]
+    fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip,hard] [--csv FILE] [--plot FILE.png]
 
 Scene options are read by the language's own grammar (`--eye` becomes the
 statement `eye ...`), so they accept the same constant expressions
