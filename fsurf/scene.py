@@ -22,8 +22,6 @@ import numpy as np
 
 from fsurf.camera import Camera, Orbit, Pinhole, follow_box, fov_problem, orbit_through
 from fsurf.errors import FsurfError
-from fsurf.fourier.spec import Fourier
-from fsurf.lang.parse import parse
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting
 from fsurf.lang.words import METHODS, ORBIT_KEYS, SWITCH_KEYS
 from fsurf.march.rays import MarchSettings
@@ -178,7 +176,11 @@ class Scene:
 
     def data_files(self) -> tuple[tuple[str, str], ...]:
         """The data files the equation reads (its fourier() terms): (the name as written, the absolute path), sorted."""
-        if self.equation is None or not self.equation.expr.has(Fourier):
+        if self.equation is None:
+            return ()
+        from fsurf.fourier.spec import Fourier
+
+        if not self.equation.expr.has(Fourier):
             return ()
         return tuple(sorted({(term.spec.path, term.spec.file) for term in self.equation.expr.atoms(Fourier)}))
 
@@ -209,7 +211,13 @@ UNSET = object()  # a keyword argument that was not given (None means something:
 
 
 def scene_from_text(text: str, env: Env | None = None, source: str = "<input>") -> Scene:
-    """The scene a text describes (its `save` and `animate` statements are ignored here)."""
+    """The scene a text describes (its `save` and `animate` statements are ignored here).
+
+    The text is read through the meaning cache (fsurf.lang.meaning): one parsed
+    before comes back without sympy, its equation's F built only if asked for.
+    """
+    from fsurf.lang.meaning import parse
+
     statements, new_env = parse(text, env or Env(), source=source)
     scene = Scene(env=new_env)
     for statement in statements:

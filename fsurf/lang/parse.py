@@ -12,27 +12,20 @@ REPL that hits an error simply keeps the old.
 
 from __future__ import annotations
 
-import contextlib
 import difflib
-import functools
-import io
 import os
 import re
 from fractions import Fraction
-from pathlib import Path
 
 import sympy
-from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
-from lark import __version__ as lark_version
-from lark.lark import PostLex
+from lark import Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 from lark.visitors import Interpreter
 from sympy.core.add import _addsort
 from sympy.core.mul import _mulsort
 
-from fsurf.atomic import atomic_write
 from fsurf.camera import fov_problem
 from fsurf.errors import FsurfError
-from fsurf.jitcache import cache_file
+from fsurf.lang.grammar import _parser
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting, Sweep
 from fsurf.lang.words import (
     CAMERA_SWEEPS,
@@ -113,15 +106,16 @@ _MAX_EXPONENT = 400  # decimal exponents beyond this are not worth computing exa
 _MAX_POWER = 4096  # largest exact number ** number
 
 
-def parse(text: str, env: Env | None = None, source: str = "<input>"):
+def parse(text: str, env: Env | None = None, source: str = "<input>", tree: Tree | None = None):
     """Parse a script: returns (statements, new Env); raises FsurfError.
 
     `env` holds earlier definitions and is not changed; the returned Env adds
-    the definitions made in `text`, each seeing only those before it.
+    the definitions made in `text`, each seeing only those before it. `tree`:
+    lark's tree of `text` when the caller has it already (fsurf.lang.meaning).
     """
     env = Env() if env is None else env
     try:
-        tree = _parser().parse(text)
+        tree = _parser().parse(text) if tree is None else tree
     except UnexpectedInput as err:
         raise _syntax_error(err, text, source) from None
     _check_nesting(tree, text, source)
@@ -268,70 +262,6 @@ def _check_nesting(tree: Tree, text: str, source: str) -> None:
             line, column = _position(node)
             raise FsurfError(message, text=text, line=line, column=column, source=source)
         stack.extend((child, depth) for child in node.children if isinstance(child, Tree))
-
-
-class _ParenNewlines(PostLex):
-    """Drops newlines inside parentheses, so `(` ... `)` may span lines; keeps `in` a keyword only where it is one.
-
-    `in` starts a parameter's range right after a definition's value
-    (`a := 0.3 in 0:1`). The contextual lexer may read it as the keyword
-    elsewhere too (LALR merges states), so here an IN that does not follow a
-    value inside a definition is the name it is everywhere else.
-    """
-
-    always_accept = ("_NL",)  # the contextual lexer must still see them
-    _VALUE_ENDS = frozenset({"NAME", "NUMBER", "RPAR", "PI", "SUPERSCRIPT"})
-
-    def process(self, stream):
-        depth, defining, previous = 0, False, None
-        for token in stream:
-            if token.type == "LPAR":
-                depth += 1
-            elif token.type == "RPAR":
-                depth = max(0, depth - 1)
-            elif token.type == "_NL" and depth:
-                continue
-            elif token.type in ("_NL", "SEMICOLON"):
-                defining = False
-            elif token.value == ":=" and depth == 0:
-                defining = True
-            elif token.type == "IN" and not (defining and depth == 0 and previous in self._VALUE_ENDS):
-                token = Token.new_borrow_pos("NAME", token.value, token)
-            previous = token.type
-            yield token
-
-
-def _grammar_path() -> Path:
-    here = Path(__file__).resolve().parent
-    for path in (here.parent.parent / "grammar" / "fsurf.lark", here.parent / "_grammar" / "fsurf.lark"):
-        if path.is_file():
-            return path
-    raise FileNotFoundError("fsurf.lark not found beside the fsurf package")
-
-
-@functools.cache
-def _parser() -> Lark:
-    """lark's LALR parser for the grammar, its tables read from the cache folder when they are there.
-
-    Building the tables costs a new process a few tenths of a second; the
-    file is named by the grammar, the options and lark's and Python's versions,
-    so any change to them builds and writes it afresh (atomically).
-    """
-    grammar = _grammar_path().read_text(encoding="utf-8")
-    options = dict(parser="lalr", lexer="contextual", maybe_placeholders=False)
-    path = cache_file("grammar", f"{grammar}{sorted(options.items())}lark {lark_version}", ".lark")
-    try:
-        with open(path, "rb") as file:
-            return Lark.load(file)  # the tables, the options and the postlexer (by its name)
-    except Exception:  # missing, damaged or unreadable: build the tables
-        pass
-    parser = Lark(grammar, postlex=_ParenNewlines(), **options)
-    tables = io.BytesIO()
-    parser.save(tables)
-    with contextlib.suppress(OSError, FsurfError):  # a read-only cache folder costs the next process the build
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, tables.getvalue(), sync=False)
-    return parser
 
 
 # ---- syntax errors -----------------------------------------------------------

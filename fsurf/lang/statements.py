@@ -7,12 +7,13 @@ changed in place.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
-import sympy
+from typing import TYPE_CHECKING
 
 from fsurf.errors import FsurfError
 from fsurf.lang.words import reserved
-from fsurf.symbols import COORDINATES
+
+if TYPE_CHECKING:  # sympy loads only where an expression is built: a cached render never needs it
+    import sympy
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,8 @@ class Equation:
     @property
     def parameters(self) -> tuple[str, ...]:
         """The names of the parameters F uses, sorted: the order the kernels read them from `p`."""
+        from fsurf.symbols import COORDINATES
+
         return tuple(sorted(s.name for s in self.expr.free_symbols if s not in COORDINATES))
 
 
