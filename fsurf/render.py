@@ -82,7 +82,7 @@ class Render:
         settings.update(s.march_settings().__dict__)
         out = {
             "fsurf:equation": s.equation.text,
-            "fsurf:surface": str(self.kernel.expr) + " = 0",
+            "fsurf:surface": _described(self.kernel) + " = 0",
             "fsurf:camera": (self.camera or s.camera).describe(),
             "fsurf:settings": json.dumps(settings),
             "fsurf:version": __version__,
@@ -242,7 +242,7 @@ def render_scene(
     t0 = time.perf_counter()
     prepared_before = _prepare_clock()
     given = scene
-    scene, kernel, marcher, marcher_s = compiled(scene)  # `view fit` placed the camera of the scene it returns
+    scene, kernel, marcher, marcher_s, plan = _compiled(scene)  # `view fit` placed the camera of the scene it returns
     prepare_s = _prepare_clock() - prepared_before  # fourier() data: its own line, not compile time
     compile_s = time.perf_counter() - t0 - prepare_s
 
@@ -343,6 +343,7 @@ def render_scene(
         "total_s": parse_s + prepare_s + compile_s + march_s + shade_s,
         "method": scene.method,
         "aa": scene.aa,
+        "plan": plan,  # the render plan: "used" (no sympy), "written", or why there is none (fsurf.kernels.plan)
     }
     stats["skip_empty"] = marcher.skipper is not None  # empty-space skipping ran (fsurf.march.skip)
     if marcher.note:
@@ -394,16 +395,32 @@ def _prepare_clock() -> float:
 def compiled(scene: Scene):
     """(scene, kernel, marcher, seconds loading the marcher): what rendering `scene` needs, loaded or compiled.
 
-    The kernel comes from memory, the disk cache or sympy and numba; the
-    marcher's compiled entry points and the shader are compiled once per
-    machine (and a first compile says so), then loaded from numba's cache.
-    With `view fit` the returned scene's camera frames the surface.
+    The kernel comes from its render plan (no sympy), from memory, the disk
+    cache or sympy and numba; the marcher's compiled entry points and the
+    shader are compiled once per machine (and a first compile says so), then
+    loaded from numba's cache. With `view fit` the returned scene's camera
+    frames the surface.
     """
+    return _compiled(scene)[:4]
+
+
+def _compiled(scene: Scene):
+    """`compiled`, and what became of the render plan (stats["plan"])."""
     from fsurf import shade
+
+    key = _plan_key(scene)
+    planned = None if key is None else _planned(scene, key)
+    if planned is not None:
+        kernel, marcher = planned
+        start = time.perf_counter()
+        prepare([*marcher.entries, shade.ENTRY])
+        return scene, kernel, marcher, time.perf_counter() - start, "used"
+
     from fsurf.fourier.spec import resolve_boxes
     from fsurf.kernels.surface import compile_surface
     from fsurf.march.marcher import choose
 
+    given = scene
     equation = scene.equation
     expr = resolve_boxes(equation.expr, scene.bounds)  # fourier terms with no box span the scene's bounds
     kernel = compile_surface(expr, equation.parameters, equation.text)
@@ -412,7 +429,105 @@ def compiled(scene: Scene):
     start = time.perf_counter()
     marcher = choose(scene, expr, kernel)
     prepare([*marcher.entries, shade.ENTRY])
-    return scene, kernel, marcher, time.perf_counter() - start
+    seconds = time.perf_counter() - start
+    why = "none: the equation has no meaning key" if key is None else _write_plan(key, given, expr, kernel, marcher)
+    return scene, kernel, marcher, seconds, why
+
+
+# --- render plans: a cached equation renders without sympy ------------------------------------
+
+
+def _described(kernel) -> str:
+    """F as sympy writes it: a planned kernel keeps it, so writing the image needs no sympy."""
+    described = getattr(kernel, "described", None)
+    return described if described is not None else str(kernel.expr)
+
+
+def _plan_key(scene: Scene) -> str | None:
+    """The name of the scene's render plan (fsurf.kernels.plan): its equation's meaning (fsurf.lang.meaning),
+    the method and the switches; None where there is none (an equation not read through the meaning cache,
+    one with fourier() terms, `view fit`, which needs F)."""
+    meaning = getattr(scene.equation, "meaning", None)
+    if meaning is None or scene.fit:
+        return None
+    from fsurf.kernels.plan import plan_key
+    from fsurf.lang.words import SWITCH_KEYS
+
+    return plan_key(meaning, scene.method, {name: scene.switch(name) for name in SWITCH_KEYS})
+
+
+def _planned(scene: Scene, key: str):
+    """(kernel, marcher) as the scene's render plan names them, or None where there is none or it does not hold.
+
+    The plan holds what `choose` chose when it was written. Robust's choice
+    also depends on what this machine has compiled (the empty-space pre-pass,
+    the packet marcher): a plan is written only when neither ran, and read
+    only while neither could.
+    """
+    import importlib
+
+    from fsurf.jitcache import ENTRIES
+    from fsurf.kernels import plan as plans
+    from fsurf.march.marcher import Marcher
+
+    plan = plans.read(key)
+    if plan is None:
+        return None
+    try:
+        facts, chosen, robust = plan["kernel"], plan["marcher"], plan["robust"]
+        if tuple(facts["parameters"]) != tuple(scene.equation.parameters):
+            return None
+        if robust is not None:
+            if scene.switch("skip_empty") and scene.width * scene.height >= int(robust["skip_min_rays"]):
+                return None
+            if robust["packets_may_pay"]:
+                from fsurf.march import packets
+
+                if packets.enabled() and packets.ENTRY.cached():
+                    return None
+        kernel = plans.load_kernel(facts, lambda: scene.equation.expr)
+        interval = None if chosen["interval"] is None else plans.load_pruned(chosen["interval"])
+        polynomial = None if chosen["polynomial"] is None else plans.load_polynomial(chosen["polynomial"])
+        if kernel is None or (interval is None) != (chosen["interval"] is None):
+            return None
+        if (polynomial is None) != (chosen["polynomial"] is None):
+            return None
+        entries = []
+        for module, name in chosen["entries"]:
+            importlib.import_module(module)
+            entries.append(ENTRIES[name])
+        reason = str(chosen["reason"])
+    except (KeyError, TypeError, ValueError, ImportError):
+        return None  # a plan of another shape: rebuilt
+    params = kernel.parameter_array(scene.env.parameters)
+    marcher = Marcher(
+        scene, kernel.surface, params, reason, interval=interval, polynomial=polynomial, entries=tuple(entries)
+    )
+    return kernel, marcher
+
+
+def _write_plan(key: str, scene: Scene, expr, kernel, marcher) -> str:
+    """Keep what `compiled` found as the scene's render plan; says "written", or why there is none."""
+    from fsurf.kernels import plan as plans
+
+    if marcher.skipper is not None or marcher.packet is not None or marcher.note:
+        return "none: this marcher depends on what the machine has compiled (the pre-pass, packets)"
+    facts = plans.kernel_facts(kernel)
+    if facts is None:
+        return "none: the kernel reads data (fourier terms, a table of monomials)"
+    chosen = {
+        "reason": marcher.reason,
+        "entries": [[entry.function.__module__, entry.name] for entry in marcher.entries],
+        "interval": None if marcher.interval is None else plans.pruned_facts(marcher.interval),
+        "polynomial": None if marcher.polynomial is None else plans.polynomial_facts(marcher.polynomial),
+    }
+    robust = None
+    if scene.method == "robust" and marcher.polynomial is None:
+        from fsurf.march import packets, skip
+
+        robust = {"skip_min_rays": skip.MIN_RAYS, "packets_may_pay": bool(packets.may_pay(expr))}
+    plans.write(key, {"kernel": facts, "marcher": chosen, "robust": robust})
+    return "written"
 
 
 def fitted_camera(scene: Scene, expr=None, kernel=None):

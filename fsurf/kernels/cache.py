@@ -102,3 +102,29 @@ def load_generated(source: str, kind: str):
             module = _import(f"fsurf_{kind}_{key}", path)
         _modules[key] = module
         return module
+
+
+def load_recorded(kind: str, key: str):
+    """The module of a kernel the cache holds under `key` (a render plan names it), or None where it cannot be trusted.
+
+    Its source must be in the cache folder and hash to `key` (a file changed
+    or damaged since the plan was written does not), and import: then numba
+    loads its machine code from beside it, or compiles it from the file. No
+    generator, and no sympy, is needed.
+    """
+    with _lock:
+        if key in _modules:
+            return _modules[key]
+        path = cache_dir() / "kernels" / f"{kind}_{key}.py"
+        try:
+            source = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            return None
+        if digest(source) != key:
+            return None
+        try:
+            module = _import(f"fsurf_{kind}_{key}", path)
+        except Exception:
+            return None  # a damaged entry: the plan is rebuilt, and load_generated writes it afresh
+        _modules[key] = module
+        return module

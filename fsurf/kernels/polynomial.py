@@ -28,12 +28,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import sympy
 
-from fsurf.kernels import cache, surface
+from fsurf.kernels import cache
 from fsurf.kernels.signatures import ALONG_SIGNATURE
-from fsurf.kernels.surface import degree_bound
-from fsurf.symbols import COORDINATES
+
+# sympy and the surface kernel's generator are imported by the functions that generate: fsurf.march.roots
+# imports PolynomialSurface, and a render whose kernels come from the cache (fsurf.render's plan) never loads sympy
 
 MAX_DEGREE = 12  # beyond this, coefficients lose too much to cancellation to trust (see bench/polynomial.py)
 MAX_OPERATIONS = 4000  # a longer expansion takes numba over 20 s to compile (once): march instead
@@ -80,6 +80,12 @@ class Plan:
 
 def plan(expr, parameters: tuple[str, ...], equation: str, *, method: str, enabled: bool) -> Plan:
     """The polynomial solver for F = `expr` when it applies, else the reason it is marched."""
+    import sympy
+
+    from fsurf.kernels import surface
+    from fsurf.kernels.surface import degree_bound
+    from fsurf.symbols import COORDINATES
+
     if method not in ("robust", "certified"):
         return Plan(None, f"{method} marching")
     if not enabled:
@@ -106,6 +112,8 @@ def plan(expr, parameters: tuple[str, ...], equation: str, *, method: str, enabl
 @functools.lru_cache(maxsize=64)
 def _generated(expr, parameters: tuple[str, ...], equation: str):
     """(degree, monomial count, `along_ray` source, its operation count), remembered: a re-render skips sympy."""
+    from fsurf.kernels import surface
+
     terms = surface.monomials(expr)  # read off an expanded sum's terms; sympy.Poly for any other polynomial
     source, operations = generate_source(expr, terms, parameters, equation, limit=MAX_OPERATIONS)
     return max((sum(e) for e, _ in terms), default=0), len(terms), source, operations
@@ -126,7 +134,9 @@ def compile_table(expr, equation: str = "") -> PolynomialSurface:
     Generated per equation, its code would be too long to compile in time
     (MAX_OPERATIONS); read from the table it is one kernel for all of them.
     """
-    from fsurf.kernels import monomials
+    import sympy
+
+    from fsurf.kernels import monomials, surface
 
     terms = surface.numeric_terms(expr)
     degree = max(sum(e) for e, _ in terms)
@@ -168,6 +178,10 @@ def generate_source(
     summed over z^k first (`q`), multiplied by x^i y^j (`w`), and added into c.
     Coefficients that depend on parameters are computed from `p` (sympy's cse).
     """
+    import sympy
+
+    from fsurf.kernels import surface
+
     names = {sympy.Symbol(n, real=True): f"p[{i}]" for i, n in enumerate(parameters)}
     temps, values = sympy.cse([c for _, c in terms], symbols=sympy.numbered_symbols("k"), order="none")
     printer = surface.Printer(names)

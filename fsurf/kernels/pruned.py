@@ -35,22 +35,27 @@ kernels are as rigorous as the interval kernel the old certified marcher used.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import sympy
 from numba import types
 
 from fsurf.errors import FsurfError
-from fsurf.fourier import spec as fourier_spec
 from fsurf.jitcache import cached_jit
 from fsurf.kernels import inclusion, vecmath
 from fsurf.kernels.inclusion import iabs, imax, imin, imul, ineg
-from fsurf.symbols import COORDINATES, Cbrt
+
+if TYPE_CHECKING:
+    import sympy
+
+# sympy is imported by the functions that generate kernels: the marchers import this module for its compiled
+# helpers, and a render whose kernels come from the cache (fsurf.render's plan) never loads sympy
 
 VALUE_SIGNATURE = "UniTuple(float64, 2)(" + ", ".join(["float64"] * 6) + ", float64[::1], int8[::1], int8[::1])"
 SLOPE_SIGNATURE = "UniTuple(float64, 4)(" + ", ".join(["float64"] * 12) + ", float64[::1], int8[::1], int8[::1])"
@@ -276,21 +281,31 @@ def spick_abs(k, sa):
 
 # --- the node list -------------------------------------------------------------------------
 
-_UNARY = {
-    sympy.tan: "itan",
-    sympy.asin: "iasin",
-    sympy.acos: "iacos",
-    sympy.atan: "iatan",
-    sympy.sinh: "isinh",
-    sympy.cosh: "icosh",
-    sympy.tanh: "itanh",
-    sympy.asinh: "iasinh",
-    sympy.acosh: "iacosh",
-    sympy.atanh: "iatanh",
-    sympy.exp: "iexp",
-    sympy.log: "ilog",
-    Cbrt: "icbrt",
-}
+
+@functools.cache
+def _unary() -> dict:
+    """sympy's one-argument functions → their interval functions."""
+    import sympy
+
+    from fsurf.symbols import Cbrt
+
+    return {
+        sympy.tan: "itan",
+        sympy.asin: "iasin",
+        sympy.acos: "iacos",
+        sympy.atan: "iatan",
+        sympy.sinh: "isinh",
+        sympy.cosh: "icosh",
+        sympy.tanh: "itanh",
+        sympy.asinh: "iasinh",
+        sympy.acosh: "iacosh",
+        sympy.atanh: "iatanh",
+        sympy.exp: "iexp",
+        sympy.log: "ilog",
+        Cbrt: "icbrt",
+    }
+
+
 # d f(u) = f'(u) du: f' from u's interval `a` and f's value `v` (both names in the generated code)
 _DERIVATIVE = {
     "itan": "iadd((1.0, 1.0), ipow_int({v}, 2))",
@@ -307,7 +322,13 @@ _DERIVATIVE = {
     "ilog": "idiv((1.0, 1.0), {a})",
     "icbrt": "idiv((1.0, 1.0), imul((3.0, 3.0), ipow_int({v}, 2)))",
 }
-_CHOICES = {sympy.Min: "min", sympy.Max: "max", sympy.Abs: "abs"}
+
+
+@functools.cache
+def _choices() -> dict:
+    import sympy
+
+    return {sympy.Min: "min", sympy.Max: "max", sympy.Abs: "abs"}
 
 
 @dataclass
@@ -328,6 +349,10 @@ class NodeList:
     """sympy F (fourier terms already replaced by symbols) → nodes in an order where operands come first."""
 
     def __init__(self, parameters: tuple[str, ...], calls):
+        import sympy
+
+        from fsurf.symbols import COORDINATES
+
         self.nodes: list[Node] = []
         self.memo: dict = {}
         self._numbers: dict = {}  # number nodes' sympy values
@@ -362,6 +387,8 @@ class NodeList:
         return made
 
     def _make(self, e) -> int:
+        import sympy
+
         if isinstance(e, sympy.Symbol):
             raise FsurfError(f"'{e}' has no value")
         if e.is_Number or e is sympy.pi or e is sympy.E:
@@ -382,9 +409,9 @@ class NodeList:
             if key not in self.memo:
                 self.memo[key] = self._add("sincos", (u,), None, self._constant((u,)))
             return self._add("sin" if func is sympy.sin else "cos", (self.memo[key], u), None, self._constant((u,)))
-        if func in _UNARY:
+        if func in _unary():
             a = self.node(e.args[0])
-            return self._add("call", (a,), _UNARY[func], self._constant((a,)))
+            return self._add("call", (a,), _unary()[func], self._constant((a,)))
         if func is sympy.atan2:
             y, x = self.node(e.args[0]), self.node(e.args[1])
             return self._add("atan2", (y, x), None, self._constant((y, x)))
@@ -396,7 +423,7 @@ class NodeList:
             out = self.node(args[0])
             for a in args[1:]:
                 b = self.node(a)
-                out = self._add(_CHOICES[func], (out, b), None, self._constant((out, b)), choice=True)
+                out = self._add(_choices()[func], (out, b), None, self._constant((out, b)), choice=True)
             return out
         if func is sympy.Abs:
             a = self.node(e.args[0])
@@ -418,6 +445,8 @@ class NodeList:
         return out
 
     def _mul(self, e) -> int:
+        import sympy
+
         out, negate = None, False
         for a in sorted(e.args, key=sympy.default_sort_key):
             if isinstance(a, sympy.Pow) and a.exp.is_Number and a.exp < 0:
@@ -439,6 +468,8 @@ class NodeList:
         return self._add("neg", (out,), None, self._constant((out,))) if negate else out
 
     def _pow(self, e) -> int:
+        import sympy
+
         base, exp = e.base, e.exp
         a = self.node(base)
         if exp == sympy.Rational(1, 2):
@@ -650,7 +681,9 @@ class Printer:
             deriv = f"fmul(iscale({lower}, {float(k)!r}), {s[0]})"
         elif op == "pow_real":
             r = node.data
-            deriv = f"fmul(fmul({_number(sympy.Float(r))}, ipow_real({v[0]}, {r - 1.0!r})), {s[0]})"
+            from sympy import Float
+
+            deriv = f"fmul(fmul({_number(Float(r))}, ipow_real({v[0]}, {r - 1.0!r})), {s[0]})"
         elif op == "pow":
             deriv = f"fmul(v{n}, iadd(fmul({s[1]}, ilog({v[0]})), idiv(fmul({v[1]}, {s[0]}), {v[0]})))"
         elif op == "sin":
@@ -716,6 +749,9 @@ def _fourier_hash() -> str:
 
 def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "") -> Generated:
     """The value and slope kernels' source for F = `expr`."""
+    import sympy
+
+    from fsurf.fourier import spec as fourier_spec
     from fsurf.kernels.surface import comment
 
     exprs, calls = fourier_spec.extract([expr], parameters)  # the point kernel's calls, in its order
