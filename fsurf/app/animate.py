@@ -41,7 +41,7 @@ from fsurf.atomic import atomic_path, check_folder
 from fsurf.camera import orbit_through
 from fsurf.colour import srgb_encode
 from fsurf.errors import FsurfError
-from fsurf.lang.parse import parse
+from fsurf.lang.meaning import parse
 from fsurf.lang.statements import Animate, Env, Sweep
 from fsurf.lang.words import MAX_FRAMES, ORBIT_KEYS
 from fsurf.scene import scene_from_text

@@ -16,7 +16,7 @@ from fsurf import image
 from fsurf.app import animate
 from fsurf.atomic import check_writable
 from fsurf.errors import FsurfError
-from fsurf.lang.parse import parse
+from fsurf.lang.meaning import parse
 from fsurf.lang.statements import Animate, Env, Mesh, Save
 from fsurf.render import render_scene
 from fsurf.scene import Scene

@@ -441,7 +441,7 @@ def _print_stats(stats: dict, out=sys.stdout) -> None:
 
 def _render(args) -> int:
     from fsurf.app.script import check_output
-    from fsurf.lang.parse import parse
+    from fsurf.lang.meaning import parse  # a text parsed before comes back without sympy
     from fsurf.lang.statements import Animate, Env
     from fsurf.render import kernel_source, render_scene
     from fsurf.scene import Scene
