@@ -3,7 +3,7 @@
 import lark
 import pytest
 
-from fsurf.lang import parse
+from fsurf.lang import grammar, parse
 
 
 @pytest.fixture
@@ -29,9 +29,21 @@ def test_the_tables_are_written_once_and_read_back(fresh, monkeypatch):
     first = parse.parse("x^2 + (y\n )^2 = 1")[0]
     (written,) = cached_files(fresh)
     parse._parser.cache_clear()
-    monkeypatch.setattr(parse, "Lark", NoBuilding)  # a new process: only reading is allowed
+    monkeypatch.setattr(grammar, "Lark", NoBuilding)  # a new process: only reading is allowed (fsurf.lang.grammar)
     assert parse.parse("x^2 + (y\n )^2 = 1")[0] == first  # the postlexer came back too: ( ... ) spans lines
     assert cached_files(fresh) == [written]
+
+
+def test_reading_the_tables_imports_no_sympy(fresh):
+    """The tables and their postlexer load without sympy: what a cached render needs (fsurf.lang.meaning)."""
+    import subprocess
+    import sys
+
+    code = "import sys; from fsurf.lang.grammar import _parser; _parser().parse('x = 1'); print('sympy' in sys.modules)"
+    for _ in range(2):  # built and written, then read
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        assert done.stdout.strip() == "False"
+    assert len(cached_files(fresh)) == 1
 
 
 def test_a_damaged_file_is_rebuilt(fresh):
