@@ -55,12 +55,19 @@ def render_command(equation: str, pixels: int, out: Path) -> list[str]:
 CPU: list[float] = []  # each run's CPU seconds (user + system), in the order `wall` ran them
 
 
+def user_env(extra: dict | None = None) -> dict:
+    """The environment a user's process has: this one's, but writing bytecode (an installed package has its .pyc;
+    with PYTHONDONTWRITEBYTECODE set, as on some build machines, every process compiles fsurf's sources again)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return {**env, **(extra or {})}
+
+
 def wall(command: list[str], env: dict | None = None) -> float:
     """The wall seconds of one whole process; its CPU seconds go to CPU (a loaded machine stretches wall time,
     CPU time much less, so the two together say how much of a figure is the load)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run(command, capture_output=True, check=True, timeout=1800, env={**os.environ, **(env or {})})
+    subprocess.run(command, capture_output=True, check=True, timeout=1800, env=user_env(env))
     seconds = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     CPU.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
@@ -74,7 +81,7 @@ def cpu_of(runs: int) -> str:
 
 def imports(command: list[str]) -> dict[str, float]:
     """Seconds of import (self time) by top-level package for one run of `command` under -X importtime."""
-    env = {**os.environ, "PYTHONPROFILEIMPORTTIME": "1"}
+    env = user_env({"PYTHONPROFILEIMPORTTIME": "1"})
     done = subprocess.run(command, capture_output=True, text=True, check=True, timeout=600, env=env)
     by = collections.Counter()
     for line in done.stderr.splitlines():
@@ -161,7 +168,9 @@ def run(quick: bool = False, previous=None, log=print, repeats: int | None = Non
             total,
             None,
             None,
-            ", ".join(f"{p} {v:.3f}" for p, v in by.items()) + f", everything else {rest:.3f}",
+            ", ".join(f"{p} {v:.3f}" for p, v in by.items())
+            + f", everything else {rest:.3f}; sympy "
+            + ("imported" if any(s.get("sympy") for s in seen) else "not imported (fsurf.kernels.plan)"),
         )
         log("  startup: imports done")
 
@@ -197,7 +206,8 @@ def run(quick: bool = False, previous=None, log=print, repeats: int | None = Non
         f"Medians of {repeats} whole processes (first render: {len(firsts)}), on {os.cpu_count()} cores; "
         f"load average (1, 5, 15 min) {', '.join(f'{v:.1f}' for v in load_before)} before, "
         f"{', '.join(f'{v:.1f}' for v in load_after)} after: timings on a loaded machine stretch by about "
-        "the load over the cores, so compare the two columns of one row, not rows of runs made at other loads."
+        "the load over the cores, so compare the two columns of one row, not rows of runs made at other loads. "
+        "Processes run as a user's do, writing and reading bytecode (PYTHONDONTWRITEBYTECODE unset)."
     )
     columns = [
         Column("what", "what"),
