@@ -430,7 +430,12 @@ def _compiled(scene: Scene):
     marcher = choose(scene, expr, kernel)
     prepare([*marcher.entries, shade.ENTRY])
     seconds = time.perf_counter() - start
-    why = "none: the equation has no meaning key" if key is None else _write_plan(key, given, expr, kernel, marcher)
+    if key is not None:
+        why = _write_plan(key, given, expr, kernel, marcher)
+    elif given.fit:
+        why = "none: view fit frames the surface from F"
+    else:  # fourier() terms, or an equation parsed outside the meaning cache (fsurf.lang.meaning)
+        why = "none: the equation has no meaning key"
     return scene, kernel, marcher, seconds, why
 
 
@@ -485,7 +490,7 @@ def _planned(scene: Scene, key: str):
 
                 if packets.enabled() and packets.ENTRY.cached():
                     return None
-        kernel = plans.load_kernel(facts, lambda: scene.equation.expr)
+        kernel = plans.load_kernel(facts, lambda: scene.equation.expr, lambda: kernel_source(scene))
         interval = None if chosen["interval"] is None else plans.load_pruned(chosen["interval"])
         polynomial = None if chosen["polynomial"] is None else plans.load_polynomial(chosen["polynomial"])
         if kernel is None or (interval is None) != (chosen["interval"] is None):

@@ -45,6 +45,7 @@ def test_a_second_render_uses_the_plan_and_draws_the_same(fresh):
         assert np.array_equal(first.depth, again.depth, equal_nan=True) and again.hit.any()
         assert again.metadata() == first.metadata() and again.stats["solver"] == first.stats["solver"]
         assert str(again.kernel.expr) == str(first.kernel.expr)  # F is still there when asked for
+        assert again.kernel.source == first.kernel.source and again.kernel.path == first.kernel.path
     assert len(plans(fresh)) == 2
 
 

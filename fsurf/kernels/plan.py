@@ -86,7 +86,6 @@ class PlannedKernel:
     """
 
     surface: object  # numba dispatcher with SURFACE_SIGNATURE
-    source: str
     parameters: tuple[str, ...]
     path: Path
     compile_s: float
@@ -94,6 +93,7 @@ class PlannedKernel:
     operations: int
     described: str  # F as sympy writes it: the image's fsurf:surface
     expr_of: Callable = field(repr=False, compare=False)  # builds F (sympy): `:code`, `:ray` and the like ask
+    source_of: Callable = field(repr=False, compare=False)  # generates the kernel's source (sympy), header and all
     fourier: tuple = ()
     gradient_bound: float | None = None
     tables: tuple = ()
@@ -101,6 +101,11 @@ class PlannedKernel:
     @property
     def expr(self):
         return self.expr_of()
+
+    @property
+    def source(self) -> str:
+        """The source as this equation generates it (the cache's file may carry another equation's header)."""
+        return self.source_of()
 
     def parameter_array(self, values: dict[str, float]) -> np.ndarray:
         missing = [name for name in self.parameters if name not in values]
@@ -121,7 +126,7 @@ def kernel_facts(kernel) -> dict | None:
     }
 
 
-def load_kernel(facts: dict, expr_of: Callable) -> PlannedKernel | None:
+def load_kernel(facts: dict, expr_of: Callable, source_of: Callable) -> PlannedKernel | None:
     """The point kernel a plan names, from the cache; None where it is not there as named."""
     start = time.perf_counter()
     module = cache.load_recorded("k", facts["digest"])
@@ -129,7 +134,6 @@ def load_kernel(facts: dict, expr_of: Callable) -> PlannedKernel | None:
         return None
     return PlannedKernel(
         surface=module.surface,
-        source=Path(module.__file__).read_text(encoding="utf-8"),
         parameters=tuple(facts["parameters"]),
         path=Path(module.__file__),
         compile_s=time.perf_counter() - start,
@@ -137,6 +141,7 @@ def load_kernel(facts: dict, expr_of: Callable) -> PlannedKernel | None:
         operations=int(facts["operations"]),
         described=str(facts["described"]),
         expr_of=expr_of,
+        source_of=source_of,
     )
 
 
