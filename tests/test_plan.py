@@ -16,14 +16,16 @@ from fsurf.render import _plan_key, _planned
 from fsurf.scene import Scene, scene_from_text
 
 EGGCRATE = "sin(x) sin(y) sin(z) = -0.1"
+SPHERE = "a := 9\nx^2 + y^2 + z^2 = a"
 SMALL = dict(width=32, height=32, method="robust")
 
 
 @pytest.fixture(scope="module")
 def marchers():
-    """The robust marcher and the shader, loaded in this process from the machine's cache before any test
-    moves the cache folder (a process loads them once)."""
+    """The robust marcher, the polynomial solver, the shader and the tests' kernels, loaded in this process from the
+    machine's cache before any test moves the cache folder (a process keeps what it loaded)."""
     fsurf.render(EGGCRATE, **SMALL)
+    fsurf.render(SPHERE, **SMALL)
 
 
 @pytest.fixture
@@ -38,7 +40,7 @@ def plans(folder):
 
 
 def test_a_second_render_uses_the_plan_and_draws_the_same(fresh):
-    for text in (EGGCRATE, "a := 9\nx^2 + y^2 + z^2 = a"):  # marched, and solved as a polynomial
+    for text in (EGGCRATE, SPHERE):  # marched, and solved as a polynomial
         first = fsurf.render(text, **SMALL)
         again = fsurf.render(text, **SMALL)
         assert (first.stats["plan"], again.stats["plan"]) == ("written", "used")
