@@ -43,6 +43,8 @@ MAX_RESOLUTION = 4096  # cells an axis: beyond it the lattice's keys and the mes
 BLOCK = 64  # cells a side of one block (a power of two): each costs ~10 ms of calls and numpy besides its work
 BLOCKS_PER_TASK = 2  # blocks a worker process takes at once
 IN_FLIGHT_PER_THREAD = 2  # blocks queued per thread: memory holds only these besides the results
+PACKET_CELLS = 4_000_000  # a mesh whose candidate blocks hold this many cells compiles F's packet kernel
+# (fsurf.kernels.packet: seconds, once per equation and machine); smaller ones use it only once it is compiled
 LEAF = 2  # the octree's smallest node, in cells: its cells are sampled at their corners (an interval
 # evaluation costs 20-30 point evaluations, more than sampling the corners of the cells it would rule out)
 
@@ -131,6 +133,22 @@ class Prepared:
     params: np.ndarray
     grid: Grid
     tol: float
+    expr: object = None  # F as the kernels were made from it, and its parameters and text: for the packet kernel
+    names: tuple = ()
+    text: str = ""
+    packet: object = None  # F's packet kernel (fsurf.kernels.packet), None: the point kernel alone
+
+    def with_packet(self, compile: bool) -> bool:
+        """Load F's packet kernel (compiling it when `compile`); whether the blocks will use it."""
+        from fsurf.kernels import packet as packet_kernels
+
+        if self.packet is None:
+            try:
+                made = packet_kernels.load_packet(self.expr, self.names, self.text, compile=compile)
+            except FsurfError:
+                made = None
+            self.packet = None if made is None else made.kernel
+        return self.packet is not None
 
 
 def prepare(scene, resolution, cap: bool) -> Prepared:
@@ -156,7 +174,7 @@ def prepare(scene, resolution, cap: bool) -> Prepared:
     except FsurfError as err:
         raise FsurfError(f"meshing needs interval bounds of F, and {err}") from None
     params = surface.parameter_array(scene.env.parameters)
-    return Prepared(surface.surface, interval, params, grid, scene.march_settings().tol)
+    return Prepared(surface.surface, interval, params, grid, scene.march_settings().tol, expr, names, equation.text)
 
 
 @dataclass
@@ -191,6 +209,8 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     from fsurf.mesh import table as meshtable
 
     _, sample, vertices, faces, fans = meshcells.load()
+    use_packet = prep.packet is not None
+    packet = prep.packet if use_packet else meshcells.no_packet()
     components, component_of, arcs = meshtable.cell_tables()
     partner, arc = meshtable.face_tables()
     grid, n = prep.grid.array(), np.append(prep.grid.n(), block)
@@ -201,14 +221,15 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     cells = (leaves[:, None, :] + meshcells.offsets(LEAF)[None]).reshape(-1, 3)
     cells = np.ascontiguousarray(cells[np.all((cells >= r0) & (cells < r1), axis=1)])
     size = block + 2
-    values, _ = sample(prep.surface, prep.params, grid, n, base, cells, size)
+    values, gradients, _ = sample(prep.surface, packet, use_packet, prep.params, grid, n, base, cells, size)
     mask = np.zeros((size, size, size), dtype=np.uint8)
     local = cells - base
     mask[local[:, 0], local[:, 1], local[:, 2]] = 1
     owned = np.all(cells >= b0, axis=1).astype(np.uint8)
     keys, positions, normals, projected = vertices(
-        prep.surface, prep.params, grid, n, base, values, cells, owned, components, component_of, prep.tol
-    )
+        prep.surface, packet, use_packet, prep.params, grid, n, base, values, gradients, cells, owned, components,
+        component_of, prep.tol,
+    )  # fmt: skip
     quads, tube, edges, dropped = faces(values, base, n, cells, owned, mask, component_of, arcs)
     keep = dropped == 0
     triangles, extra_keys, extra_positions, extra_normals = fans(
@@ -242,6 +263,7 @@ def mesh(
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     block: int = BLOCK,
+    packet: bool | None = None,
 ) -> Mesh:
     """Mesh an equation's surface inside its bounds: a Mesh (vertices, faces, normals).
 
@@ -252,7 +274,9 @@ def mesh(
     on the box's faces, so a surface the box cuts becomes a solid. `workers`
     (1: this process, with numba's threads; N: N local processes) and
     `scheduler` (a Dask address) spread the blocks; `progress(done, total)`
-    hears of each block.
+    hears of each block. `packet`: evaluate F with its vectorised packet kernel (True), with the
+    point kernel alone (False), or (None) with the packet kernel where it is compiled already or the
+    mesh is large (PACKET_CELLS).
     """
     from fsurf.scene import Scene, normalise_bounds, scene_from_text
 
@@ -273,19 +297,22 @@ def mesh(
 
     meshcells.load()
     meshjoin.load()
-    compile_s = time.perf_counter() - start
-    t0 = time.perf_counter()
     origins = candidate_blocks(prep, block)
+    large = len(origins) * block**3 >= PACKET_CELLS
+    use_packet = packet is not False and prep.with_packet(compile=bool(packet) or large)
+    compile_s = time.perf_counter() - start  # with the blocks' interval test, which is short
+    t0 = time.perf_counter()
     if scheduler or (workers is not None and workers != 1):
         if text is None:
             raise FsurfError("meshing in worker processes needs the scene as text")
-        results = _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress)
+        results = _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, use_packet)
     else:
         results = _threaded(prep, origins, block, progress)
     t1 = time.perf_counter()
     out = assemble(results)
     out.stats.update(
         blocks=int(len(origins)),
+        packet=use_packet,
         cells=list(prep.grid.cells),
         cell_size=float(prep.grid.size.max()),
         compile_s=compile_s,
@@ -391,14 +418,21 @@ def _threaded(prep: Prepared, origins, block: int, progress) -> list[BlockResult
                 future.cancel()
 
 
-def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress):
+def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, packet):
     """The blocks as tasks for fsurf.app.batch: local worker processes or a Dask cluster."""
     from fsurf.app import batch
 
     bounds = "bounds " + ", ".join(f"{lo!r}:{hi!r}" for lo, hi in scene.bounds)
     script = f"{text}\n{bounds}"
     tasks = [
-        MeshTask(script, resolution=int(resolution), cap=bool(cap), block=block, origins=tuple(map(tuple, chunk)))
+        MeshTask(
+            script,
+            resolution=int(resolution),
+            cap=bool(cap),
+            block=block,
+            origins=tuple(map(tuple, chunk)),
+            packet=packet,
+        )  # fmt: skip
         for chunk in np.array_split(origins, max(1, math.ceil(len(origins) / BLOCKS_PER_TASK)))
         if len(chunk)
     ]
@@ -422,6 +456,7 @@ class MeshTask:
     block: int = BLOCK
     origins: tuple = ()
     key: object = None
+    packet: bool = False  # with F's packet kernel (compiled by the caller; a worker on another machine compiles it)
 
     def run(self, progress=None) -> list[BlockResult]:
         from fsurf.scene import scene_from_text
@@ -430,6 +465,8 @@ class MeshTask:
 
     def run_scene(self, scene, progress=None) -> list[BlockResult]:
         prep = prepare(scene, self.resolution, self.cap)
+        if self.packet:
+            prep.with_packet(compile=True)
         out = []
         for origin in self.origins:
             if progress is not None:

@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit, types
 
 from fsurf.jitcache import compiled_modules
-from fsurf.kernels.signatures import interval_type, surface_type
+from fsurf.kernels.signatures import interval_type, packet_signature, packet_type, surface_type
 
 EIG_CUT = 0.02  # QEF eigenvalues below this share of the largest are dropped (flat directions)
 MARGIN = 1e-7  # QEF points stay this share of a cell inside it, so two cells' vertices never coincide
@@ -63,10 +63,9 @@ def _coord(grid, n, axis, i):
     return grid[axis] + i * grid[6 + axis]
 
 
-@_jit
-def _value(surface, params, grid, x, y, z):
-    """G and ∇G: F, or with the cap max(F, distance outside the box)."""
-    f, fx, fy, fz = surface(x, y, z, params)
+@_jit(inline="always")
+def _capped(grid, x, y, z, f, fx, fy, fz):
+    """G and ∇G at (x, y, z) from F's: F, or with the cap max(F, distance outside the box)."""
     if grid[9] == 0.0:
         return f, fx, fy, fz
     d, gx, gy, gz = -math.inf, 0.0, 0.0, 0.0
@@ -81,6 +80,35 @@ def _value(surface, params, grid, x, y, z):
     if d > 0.0 or not (f - f == 0.0) or d >= f:
         return d, gx, gy, gz
     return f, fx, fy, fz
+
+
+@_jit
+def _value(surface, params, grid, x, y, z):
+    """G and ∇G at one point, by the point kernel."""
+    f, fx, fy, fz = surface(x, y, z, params)
+    return _capped(grid, x, y, z, f, fx, fy, fz)
+
+
+@_jit
+def _evaluate(surface, packet, use_packet, params, grid, pts, vals, m):
+    """G and ∇G at the first m points (columns of pts: x, y, z rows) into vals' rows (G, Gx, Gy, Gz): by the
+    packet kernel (vectorised, fsurf.kernels.packet) where use_packet, else point by point."""
+    if use_packet:
+        packet(pts[0, :m], pts[1, :m], pts[2, :m], params, vals[0, :m], vals[1, :m], vals[2, :m], vals[3, :m])
+        if grid[9] != 0.0:
+            for i in range(m):
+                vals[0, i], vals[1, i], vals[2, i], vals[3, i] = _capped(
+                    grid, pts[0, i], pts[1, i], pts[2, i], vals[0, i], vals[1, i], vals[2, i], vals[3, i]
+                )
+    else:
+        for i in range(m):
+            x, y, z = pts[0, i], pts[1, i], pts[2, i]
+            vals[0, i], vals[1, i], vals[2, i], vals[3, i] = _value(surface, params, grid, x, y, z)
+
+
+def _no_packet(xs, ys, zs, p, f, fx, fy, fz):
+    """The packet argument of a mesh made with the point kernel alone (never called)."""
+    f[:] = math.nan
 
 
 @_jit(inline="always")
@@ -154,8 +182,9 @@ def candidates(interval, params, grid, n, r0, r1, size, stop):
 # --- 2. corner samples -------------------------------------------------------------
 
 
-def _sample(surface, params, grid, n, base, cells, size):
-    """G at the corners of `cells`, in a dense (size)³ array indexed from `base`; (values, sampled)."""
+def _sample(surface, packet, use_packet, params, grid, n, base, cells, size):
+    """G and ∇G at the corners of `cells`, in dense (size)³ arrays indexed from `base`: (values, gradients
+    (size³, 3), sampled). All the corners are evaluated together (a packet, where use_packet)."""
     need = np.zeros((size, size, size), dtype=np.uint8)
     for q in range(cells.shape[0]):
         for c in range(8):
@@ -165,15 +194,21 @@ def _sample(surface, params, grid, n, base, cells, size):
                 cells[q, 2] - base[2] + (c >> 2),
             ] = 1
     flat = np.flatnonzero(need.ravel())
-    values = np.full((size, size, size), np.nan)
-    out = values.ravel()
-    for q in range(flat.size):
+    m = flat.size
+    pts, vals = np.empty((3, m)), np.empty((4, m))
+    for q in range(m):
         li, lj, lk = flat[q] // (size * size), (flat[q] // size) % size, flat[q] % size
-        x = _coord(grid, n, 0, base[0] + li)
-        y = _coord(grid, n, 1, base[1] + lj)
-        z = _coord(grid, n, 2, base[2] + lk)
-        out[flat[q]] = _value(surface, params, grid, x, y, z)[0]
-    return values, need
+        pts[0, q] = _coord(grid, n, 0, base[0] + li)
+        pts[1, q] = _coord(grid, n, 1, base[1] + lj)
+        pts[2, q] = _coord(grid, n, 2, base[2] + lk)
+    _evaluate(surface, packet, use_packet, params, grid, pts, vals, m)
+    values = np.full((size, size, size), np.nan)
+    gradients = np.zeros((size * size * size, 3))
+    out = values.ravel()
+    for q in range(m):
+        out[flat[q]] = vals[0, q]
+        gradients[flat[q], 0], gradients[flat[q], 1], gradients[flat[q], 2] = vals[1, q], vals[2, q], vals[3, q]
+    return values, gradients, need
 
 
 # --- roots, QEF, projection ----------------------------------------------------------
@@ -212,6 +247,135 @@ def _root(surface, params, grid, ox, oy, oz, dx, dy, dz, ta, fa, tb, fb, tol):
         if moved <= tol * 0.5 and g - g == 0.0:
             break
     return best_t, best[0], best[1], best[2], best[3]
+
+
+@_jit
+def _roots(surface, packet, use_packet, params, grid, o, d, t, v, lo, hi, neg_lo, tol, m):
+    """_root for m lines o + t d at once, each Newton or bisection step of all of them one evaluation (a
+    packet): the same steps, point for point. On entry t, v (G, Gx, Gy, Gz at t) are the start, one end of
+    the bracket [lo, hi] (neg_lo: G's side at lo); on return t, v are the root (the last finite point).
+    lo and hi are overwritten."""
+    cur_t = t[:m].copy()
+    cur = v[:m].copy()
+    active = np.arange(m)
+    trial = np.empty(m)
+    pts, vals = np.empty((3, m)), np.empty((4, m))
+    count = m
+    for _ in range(ROOT_ITERS):
+        k = 0
+        for a in range(count):
+            e = active[a]
+            g = cur[e, 0]
+            if g == 0.0 or hi[e] - lo[e] <= tol[e]:
+                continue
+            slope = cur[e, 1] * d[e, 0] + cur[e, 2] * d[e, 1] + cur[e, 3] * d[e, 2]
+            tn = cur_t[e] - g / slope if slope != 0.0 and g - g == 0.0 else math.nan
+            if not (lo[e] < tn < hi[e]):
+                tn = 0.5 * (lo[e] + hi[e])
+            active[k], trial[k] = e, tn
+            for axis in range(3):
+                pts[axis, k] = o[e, axis] + tn * d[e, axis]
+            k += 1
+        if k == 0:
+            break
+        _evaluate(surface, packet, use_packet, params, grid, pts, vals, k)
+        count = 0
+        for a in range(k):
+            e, tn, g = active[a], trial[a], vals[0, a]
+            moved = abs(tn - cur_t[e])
+            cur_t[e] = tn
+            for c in range(4):
+                cur[e, c] = vals[c, a]
+            finite = g - g == 0.0
+            if finite:
+                t[e] = tn
+                for c in range(4):
+                    v[e, c] = vals[c, a]
+            if _negative(g) == neg_lo[e]:
+                lo[e] = tn
+            else:
+                hi[e] = tn
+            if not (moved <= tol[e] * 0.5 and finite):
+                active[count] = e
+                count += 1
+
+
+@_jit
+def _projections(surface, packet, use_packet, params, grid, q, box_lo, box_hi, tol, m, out, outv, moved):
+    """_project (all axes) of m points q at once, each inside its own box: out (m, 3) the points, outv (m, 4)
+    G and ∇G there, moved (m,) 0 where the line from q finds no sign change in its box (out = q)."""
+    pts, vals = np.empty((3, m)), np.empty((4, m))
+    for i in range(m):
+        for axis in range(3):
+            pts[axis, i] = q[i, axis]
+    _evaluate(surface, packet, use_packet, params, grid, pts, vals, m)
+    d, far = np.empty((m, 3)), np.empty(m)
+    line = np.zeros(m, dtype=np.uint8)
+    for i in range(m):
+        for axis in range(3):
+            out[i, axis] = q[i, axis]
+        for c in range(4):
+            outv[i, c] = vals[c, i]
+        g = vals[0, i]
+        moved[i] = 1 if g == 0.0 else 0
+        length = math.sqrt(vals[1, i] ** 2 + vals[2, i] ** 2 + vals[3, i] ** 2)
+        if g == 0.0 or not (length > 0.0 and length < math.inf and g - g == 0.0):
+            continue
+        towards = (-1.0 if g > 0.0 else 1.0) / length
+        reach = math.inf
+        for axis in range(3):
+            step = towards * vals[1 + axis, i]
+            d[i, axis] = step
+            if step > 0.0:
+                reach = min(reach, (box_hi[i, axis] - q[i, axis]) / step)
+            elif step < 0.0:
+                reach = min(reach, (box_lo[i, axis] - q[i, axis]) / step)
+        if reach > 0.0 and reach < math.inf:
+            far[i] = reach
+            line[i] = 1
+    lines = np.flatnonzero(line)
+    k = lines.size
+    for a in range(k):
+        i = lines[a]
+        for axis in range(3):
+            pts[axis, a] = q[i, axis] + far[i] * d[i, axis]
+    _evaluate(surface, packet, use_packet, params, grid, pts, vals, k)
+    o, dd = np.empty((k, 3)), np.empty((k, 3))
+    t, v = np.empty(k), np.empty((k, 4))
+    lo, hi, neg_lo, tols = np.zeros(k), np.empty(k), np.empty(k, dtype=np.bool_), np.full(k, tol)
+    use = np.zeros(k, dtype=np.uint8)
+    r = 0
+    for a in range(k):
+        i = lines[a]
+        g, fe = outv[i, 0], vals[0, a]
+        if _negative(fe) == _negative(g):
+            continue
+        use[a] = 1
+        for axis in range(3):
+            o[r, axis], dd[r, axis] = q[i, axis], d[i, axis]
+        hi[r], neg_lo[r] = far[i], _negative(g)
+        # _root's start: the end nearer 0 with a finite value (g is finite)
+        if abs(g) <= abs(fe) or not (fe - fe == 0.0):
+            t[r] = 0.0
+            for c in range(4):
+                v[r, c] = outv[i, c]
+        else:
+            t[r] = far[i]
+            for c in range(4):
+                v[r, c] = vals[c, a]
+        r += 1
+    _roots(surface, packet, use_packet, params, grid, o, dd, t, v, lo, hi, neg_lo, tols, r)
+    r = 0
+    for a in range(k):
+        if not use[a]:
+            continue
+        i = lines[a]
+        for axis in range(3):
+            out[i, axis] = o[r, axis] + t[r] * dd[r, axis]
+        for c in range(4):
+            outv[i, c] = v[r, c]
+        moved[i] = 1
+        r += 1
 
 
 @_jit
@@ -362,10 +526,13 @@ def _edge_start(edge):
     return axis, u, v, 0
 
 
-def _vertices(surface, params, grid, n, base, values, cells, owned, components, component_of, tol):
+def _vertices(
+    surface, packet, use_packet, params, grid, n, base, values, gradients, cells, owned, components, component_of, tol
+):
     """One vertex per patch piece of each owned cell: (keys, positions, normals, projected).
 
-    Each sign-changing edge's crossing is found once and read by every cell around it.
+    Each sign-changing edge's crossing is found once and read by every cell around it. The crossings'
+    root finding, then the QEF points' projections, run for the whole block at once (fsurf.mesh.cells._roots).
     """
     size = values.shape[0]
     counts = np.zeros(cells.shape[0] + 1, dtype=np.int64)
@@ -380,24 +547,54 @@ def _vertices(surface, params, grid, n, base, values, cells, owned, components, 
                     axis, di, dj, dk = _edge_start(edge)
                     marked[((axis * size + li + di) * size + lj + dj) * size + lk + dk] = 1
     slots = np.flatnonzero(marked)
+    ne = slots.size
     where = np.empty(3 * size * size * size, dtype=np.int32)  # an edge's row in `crossings`
-    crossings = np.empty((slots.size, 6))
-    for e in range(slots.size):
+    flat = values.ravel()
+    # the crossings: each edge's root from its corner nearer 0 (the corner's sample is the start), as _crossing
+    o, d = np.empty((ne, 3)), np.empty((ne, 3))
+    t, v = np.empty(ne), np.empty((ne, 4))
+    lo, hi, neg_lo, tols = np.zeros(ne), np.ones(ne), np.empty(ne, dtype=np.bool_), np.empty(ne)
+    for e in range(ne):
         slot = slots[e]
         where[slot] = e
         axis, rest = slot // (size * size * size), slot % (size * size * size)
         li, lj, lk = rest // (size * size), (rest // size) % size, rest % size
-        crossings[e] = _crossing(
-            surface, params, grid, n, values, base, base[0] + li, base[1] + lj, base[2] + lk, axis, tol
-        )
+        i, j, k = base[0] + li, base[1] + lj, base[2] + lk
+        o[e, 0], o[e, 1], o[e, 2] = _coord(grid, n, 0, i), _coord(grid, n, 1, j), _coord(grid, n, 2, k)
+        d[e, 0] = _coord(grid, n, 0, i + (axis == 0)) - o[e, 0]
+        d[e, 1] = _coord(grid, n, 1, j + (axis == 1)) - o[e, 1]
+        d[e, 2] = _coord(grid, n, 2, k + (axis == 2)) - o[e, 2]
+        tols[e] = tol / abs(d[e, 0] + d[e, 1] + d[e, 2])
+        ra = (li * size + lj) * size + lk
+        rb = ((li + (axis == 0)) * size + lj + (axis == 1)) * size + lk + (axis == 2)
+        fa, fb = flat[ra], flat[rb]
+        neg_lo[e] = _negative(fa)
+        start = ra if fa - fa == 0.0 and (not (fb - fb == 0.0) or abs(fa) <= abs(fb)) else rb
+        t[e] = 0.0 if start == ra else 1.0
+        v[e, 0] = flat[start]
+        for c in range(3):
+            v[e, 1 + c] = gradients[start, c]
+    _roots(surface, packet, use_packet, params, grid, o, d, t, v, lo, hi, neg_lo, tols, ne)
+    crossings = np.empty((ne, 6))
+    for e in range(ne):
+        for c in range(3):
+            crossings[e, c] = o[e, c] + t[e] * d[e, c]
+        gx, gy, gz = v[e, 1], v[e, 2], v[e, 3]
+        norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if not (norm > 0.0 and norm < math.inf):
+            # no usable gradient (a singular point, or F undefined past here): the edge's own direction
+            sign = 1.0 if neg_lo[e] else -1.0
+            gx, gy, gz, norm = sign * d[e, 0], sign * d[e, 1], sign * d[e, 2], abs(d[e, 0] + d[e, 1] + d[e, 2])
+        crossings[e, 3], crossings[e, 4], crossings[e, 5] = gx / norm, gy / norm, gz / norm
     offsets = np.cumsum(counts)
     total = offsets[-1]
     keys = np.empty(total, dtype=np.int64)
-    positions = np.empty((total, 3))
-    normals = np.empty((total, 3))
-    projected = np.empty(total, dtype=np.uint8)
+    # each piece: its QEF point, its cell's box (lo, hi), and the rows of its crossings
+    qpoint, cell_lo, cell_hi = np.empty((total, 3)), np.empty((total, 3)), np.empty((total, 3))
+    inner_lo, inner_hi = np.empty((total, 3)), np.empty((total, 3))
+    rows = np.empty((total, 12), dtype=np.int32)
+    rows_count = np.empty(total, dtype=np.int64)
     points, edge_normals = np.empty((12, 3)), np.empty((12, 3))
-    lo, hi, inner_lo, inner_hi = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     scratch, vectors, values3, x = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
     for q in range(cells.shape[0]):
         if counts[q + 1] == 0:
@@ -406,51 +603,79 @@ def _vertices(surface, params, grid, n, base, values, cells, owned, components, 
         li, lj, lk = i - base[0], j - base[1], k - base[2]
         c = _config(values, li, lj, lk)
         index = (i, j, k)
+        out = offsets[q]
         for a in range(3):
-            lo[a], hi[a] = _coord(grid, n, a, index[a]), _coord(grid, n, a, index[a] + 1)
-            inset = MARGIN * (hi[a] - lo[a])
+            cell_lo[out, a], cell_hi[out, a] = _coord(grid, n, a, index[a]), _coord(grid, n, a, index[a] + 1)
+            inset = MARGIN * (cell_hi[out, a] - cell_lo[out, a])
             # the QEF point keeps off faces shared with another cell (the box's own faces are no one else's)
-            inner_lo[a] = lo[a] + (inset if index[a] > 0 else 0.0)
-            inner_hi[a] = hi[a] - (inset if index[a] + 1 < n[a] else 0.0)
+            inner_lo[out, a] = cell_lo[out, a] + (inset if index[a] > 0 else 0.0)
+            inner_hi[out, a] = cell_hi[out, a] - (inset if index[a] + 1 < n[a] else 0.0)
         for piece in range(components[c]):
+            out = offsets[q] + piece
+            if piece > 0:
+                cell_lo[out], cell_hi[out] = cell_lo[out - piece], cell_hi[out - piece]
+                inner_lo[out], inner_hi[out] = inner_lo[out - piece], inner_hi[out - piece]
             m = 0
             for edge in range(12):
                 if component_of[c, edge] == piece:
                     axis, di, dj, dk = _edge_start(edge)
                     row = where[((axis * size + li + di) * size + lj + dj) * size + lk + dk]
+                    rows[out, m] = row
                     points[m] = crossings[row, :3]
                     edge_normals[m] = crossings[row, 3:]
                     m += 1
-            _qef(points, edge_normals, m, inner_lo, inner_hi, scratch, vectors, values3, x)
-            px, py, pz, g, gx, gy, gz, moved = _project(surface, params, grid, x, lo, hi, -1, tol)
-            if not moved:
-                # the line from the QEF point leaves the cell first (a part about a cell thin):
-                # from the crossings' mass point instead, else the crossing nearest the QEF point
-                for a in range(3):
-                    x[a] = 0.0
-                    for e in range(m):
-                        x[a] += points[e, a] / m
-                    x[a] = min(max(x[a], inner_lo[a]), inner_hi[a])
-                px, py, pz, g, gx, gy, gz, moved = _project(surface, params, grid, x, lo, hi, -1, tol)
-            if not moved:
-                near, best = 0, math.inf
-                for e in range(m):
-                    d2 = (points[e, 0] - px) ** 2 + (points[e, 1] - py) ** 2 + (points[e, 2] - pz) ** 2
-                    if d2 < best:
-                        near, best = e, d2
-                # the crossing lies on the cell's boundary, shared with its neighbours: nudged into
-                # this cell, so no two cells' vertices coincide (and off F = 0 by NUDGE of a cell at most)
-                for a in range(3):
-                    centre = 0.5 * (lo[a] + hi[a])
-                    x[a] = points[near, a] + NUDGE * (centre - points[near, a])
-                px, py, pz = x[0], x[1], x[2]
-                g, gx, gy, gz = _value(surface, params, grid, px, py, pz)
-            out = offsets[q] + piece
+            rows_count[out] = m
+            _qef(points, edge_normals, m, inner_lo[out], inner_hi[out], scratch, vectors, values3, x)
+            qpoint[out] = x
             keys[out] = _lin(n, i, j, k) * 4 + piece
-            positions[out, 0], positions[out, 1], positions[out, 2] = px, py, pz
-            norm = math.sqrt(gx * gx + gy * gy + gz * gz)
-            normals[out, 0], normals[out, 1], normals[out, 2] = gx / norm, gy / norm, gz / norm
-            projected[out] = moved
+    positions, found = np.empty((total, 3)), np.empty((total, 4))
+    projected = np.empty(total, dtype=np.uint8)
+    _projections(
+        surface, packet, use_packet, params, grid, qpoint, cell_lo, cell_hi, tol, total, positions, found, projected
+    )
+    failed = np.flatnonzero(projected == 0)
+    if failed.size:
+        # the line from the QEF point leaves the cell first (a part about a cell thin): from the crossings'
+        # mass point instead, else the crossing nearest the mass point
+        nf = failed.size
+        mass, f_lo, f_hi = np.empty((nf, 3)), np.empty((nf, 3)), np.empty((nf, 3))
+        for a in range(nf):
+            out = failed[a]
+            m = rows_count[out]
+            for axis in range(3):
+                mass[a, axis] = 0.0
+                for e in range(m):
+                    mass[a, axis] += crossings[rows[out, e], axis] / m
+                mass[a, axis] = min(max(mass[a, axis], inner_lo[out, axis]), inner_hi[out, axis])
+                f_lo[a, axis], f_hi[a, axis] = cell_lo[out, axis], cell_hi[out, axis]
+        again, again_v = np.empty((nf, 3)), np.empty((nf, 4))
+        again_moved = np.empty(nf, dtype=np.uint8)
+        _projections(surface, packet, use_packet, params, grid, mass, f_lo, f_hi, tol, nf, again, again_v, again_moved)
+        for a in range(nf):
+            out = failed[a]
+            projected[out] = again_moved[a]
+            if again_moved[a]:
+                positions[out], found[out] = again[a], again_v[a]
+                continue
+            near, best = 0, math.inf
+            for e in range(rows_count[out]):
+                row = rows[out, e]
+                d2 = (crossings[row, 0] - mass[a, 0]) ** 2 + (crossings[row, 1] - mass[a, 1]) ** 2
+                d2 += (crossings[row, 2] - mass[a, 2]) ** 2
+                if d2 < best:
+                    near, best = row, d2
+            # the crossing lies on the cell's boundary, shared with its neighbours: nudged into
+            # this cell, so no two cells' vertices coincide (and off F = 0 by NUDGE of a cell at most)
+            for axis in range(3):
+                centre = 0.5 * (cell_lo[out, axis] + cell_hi[out, axis])
+                positions[out, axis] = crossings[near, axis] + NUDGE * (centre - crossings[near, axis])
+            g, gx, gy, gz = _value(surface, params, grid, positions[out, 0], positions[out, 1], positions[out, 2])
+            found[out, 0], found[out, 1], found[out, 2], found[out, 3] = g, gx, gy, gz
+    normals = np.empty((total, 3))
+    for out in range(total):
+        norm = math.sqrt(found[out, 1] ** 2 + found[out, 2] ** 2 + found[out, 3] ** 2)
+        for axis in range(3):
+            normals[out, axis] = found[out, 1 + axis] / norm
     return keys, positions, normals, projected
 
 
@@ -669,11 +894,27 @@ def load():
     values_t = f8[:, :, ::1]
     level = _compile_serial(u8[::1](interval_type, f8_1d, f8_1d, i8_1d, i8_1d, i8_1d, cells_t, i8), _level)
     sample = _compile_serial(
-        types.Tuple((values_t, u8[:, :, ::1]))(surface_type, f8_1d, f8_1d, i8_1d, i8_1d, cells_t, i8), _sample
+        types.Tuple((values_t, f8[:, ::1], u8[:, :, ::1]))(
+            surface_type, packet_type, types.boolean, f8_1d, f8_1d, i8_1d, i8_1d, cells_t, i8
+        ),
+        _sample,
     )
     vertices = _compile_serial(
         types.Tuple((i8_1d, f8[:, ::1], f8[:, ::1], u8[::1]))(
-            surface_type, f8_1d, f8_1d, i8_1d, i8_1d, values_t, cells_t, u8[::1], i1[::1], i1[:, ::1], f8
+            surface_type,
+            packet_type,
+            types.boolean,
+            f8_1d,
+            f8_1d,
+            i8_1d,
+            i8_1d,
+            values_t,
+            f8[:, ::1],
+            cells_t,
+            u8[::1],
+            i1[::1],
+            i1[:, ::1],
+            f8,
         ),
         _vertices,
     )
@@ -702,3 +943,9 @@ def load():
         _fans,
     )
     return level, sample, vertices, faces, fans
+
+
+@functools.cache
+def no_packet():
+    """A compiled stand-in for the packet kernel where a mesh is made with the point kernel alone."""
+    return _compile_serial(packet_signature, _no_packet)
