@@ -45,7 +45,7 @@ BLOCKS_PER_TASK = 2  # blocks a worker process takes at once
 IN_FLIGHT_PER_THREAD = 2  # blocks queued per thread: memory holds only these besides the results
 PACKET_CELLS = 4_000_000  # a mesh whose candidate blocks hold this many cells compiles F's packet kernel
 # (fsurf.kernels.packet: seconds, once per equation and machine); smaller ones use it only once it is compiled
-LEAF = 2  # the octree's smallest node, in cells: its cells are sampled at their corners (an interval
+LEAF = 4  # the octree's smallest node, in cells: its cells are sampled at their corners (an interval
 # evaluation costs 20-30 point evaluations, more than sampling the corners of the cells it would rule out)
 
 _UNSET = object()  # bounds not given: the scene's own
@@ -179,9 +179,12 @@ def prepare(scene, resolution, cap: bool) -> Prepared:
 
 @dataclass
 class BlockResult:
-    """One block's share: its cells' vertices, its edges' quads, its fans, and counts."""
+    """One block's share: its cells' vertices, its edges' quads and its fans (vertex numbers in the block, or
+    -(key + 1) for vertices made elsewhere), the keys and numbers of its vertices that other blocks' faces
+    use (those of its cells on its upper faces), and counts."""
 
-    keys: np.ndarray
+    export_keys: np.ndarray
+    export_rows: np.ndarray
     positions: np.ndarray
     normals: np.ndarray
     quads: np.ndarray
@@ -246,10 +249,27 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
         "tube_fans": int((tube & keep).sum()),
         "quads_dropped": int(dropped.sum()),
     }
+    # the block's own vertices by number; a cell's key is its number block by block (fsurf.mesh.cells._lin),
+    # whose remainder by block³ places it in its block
+    order = np.argsort(keys, kind="stable")
+    in_block = (keys // 4) % block**3
+    on_top = ((in_block // block**2 == block - 1) | ((in_block // block) % block == block - 1)) | (
+        in_block % block == block - 1
+    )
+    export_rows = np.flatnonzero(on_top)
     return BlockResult(
-        keys, positions, normals, np.ascontiguousarray(quads[plain]), triangles, extra_keys, extra_positions,
-        extra_normals, counts,
+        keys[export_rows], export_rows, positions, normals, _local(keys, order, quads[plain]),
+        _local(keys, order, triangles), extra_keys, extra_positions, extra_normals, counts,
     )  # fmt: skip
+
+
+def _local(keys: np.ndarray, order: np.ndarray, refs: np.ndarray) -> np.ndarray:
+    """Vertex keys → the block's vertex numbers where the block made them, else -(key + 1) (fsurf.mesh.join)."""
+    if not keys.size:
+        return np.ascontiguousarray(-refs - 1)
+    sorted_keys = keys[order]
+    at = np.minimum(np.searchsorted(sorted_keys, refs), keys.size - 1)
+    return np.ascontiguousarray(np.where(sorted_keys[at] == refs, order[at], -refs - 1))
 
 
 def mesh(
@@ -324,7 +344,8 @@ def mesh(
 
 
 def assemble(results: list[BlockResult]) -> Mesh:
-    """The blocks' pieces as one mesh: keys → indices, quads split along their shorter diagonal (fsurf.mesh.join).
+    """The blocks' pieces as one mesh: shared keys → indices, quads split along their shorter diagonal
+    (fsurf.mesh.join).
 
     The blocks' arrays are let go of as they are gathered (the list is emptied),
     so memory holds the mesh about twice at most, not three times.
@@ -335,24 +356,30 @@ def assemble(results: list[BlockResult]) -> Mesh:
     for r in results:
         for name, value in r.counts.items():
             counts[name] = counts.get(name, 0) + value
-    keys = _gather(results, "keys", (0,), np.int64)
+    offset = 0
+    for r in results:  # block numbers → mesh numbers
+        for refs in (r.quads, r.triangles):
+            np.add(refs, offset, out=refs, where=refs >= 0)
+        r.export_rows = r.export_rows + offset
+        offset += len(r.positions)
+    shared_keys = _gather(results, "export_keys", (0,), np.int64)
+    shared_rows = _gather(results, "export_rows", (0,), np.int64)
     positions = _gather(results, "positions", (0, 3), np.float64)
     normals = _gather(results, "normals", (0, 3), np.float64)
     extra_keys = _gather(results, "extra_keys", (0,), np.int64)
     if extra_keys.size:  # fan vertices are made by each block that needs them: keep one of each
         extra_keys, first = np.unique(extra_keys, return_index=True)
-        keys = np.concatenate([keys, extra_keys])
+        shared_keys = np.concatenate([shared_keys, extra_keys])
+        shared_rows = np.concatenate([shared_rows, len(positions) + np.arange(len(extra_keys))])
         positions = np.concatenate([positions, _gather(results, "extra_positions", (0, 3), np.float64)[first]])
         normals = np.concatenate([normals, _gather(results, "extra_normals", (0, 3), np.float64)[first]])
     quads = _gather(results, "quads", (0, 4), np.int64)
     fans = _gather(results, "triangles", (0, 3), np.int64)
     results.clear()
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = np.ascontiguousarray(keys[order])
-    vertex_count = keys.size
-    del keys
-    faces, lost = meshjoin.join(sorted_keys, order, quads, fans, positions)
-    del quads, fans, sorted_keys, order
+    order = np.argsort(shared_keys, kind="stable")
+    vertex_count = len(positions)
+    faces, lost = meshjoin.join(np.ascontiguousarray(shared_keys[order]), shared_rows[order], quads, fans, positions)
+    del quads, fans
     # drop vertices no face uses (a piece whose quads all lie on the box's faces) and renumber
     used = np.zeros(vertex_count, dtype=bool)
     used[faces.ravel()] = True

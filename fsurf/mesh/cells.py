@@ -409,43 +409,77 @@ def _jacobi(a, vectors, values):
         values[i] = a[i, i]
 
 
-@_jit
-def _qef(points, normals, count, cell_lo, cell_hi, a, vectors, values, x):
+@_jit(inline="always")
+def _one_plane(a, r0, r1, r2, x):
+    """Where only A's largest eigenvalue passes EIG_CUT (normals nearly parallel, as on most of a smooth
+    surface): x += the QEF step along its eigenvector, and True; else False (for Jacobi). The eigenvalues
+    in closed form (the trigonometric solution of the characteristic cubic), the eigenvector as the null
+    direction of A - λ I from its rows' cross products: well conditioned, as λ is far from the other two."""
+    a00, a01, a02, a11, a12, a22 = a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]
+    q = (a00 + a11 + a22) / 3.0
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1
+    if not (p2 > 0.0 and q > 0.0):
+        return False  # no normals, or A a multiple of I (three equal eigenvalues)
+    p = math.sqrt(p2 / 6.0)
+    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
+    half = min(max(det / (2.0 * p * p * p), -1.0), 1.0)
+    phi = math.acos(half) / 3.0
+    top = q + 2.0 * p * math.cos(phi)
+    low = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    middle = 3.0 * q - top - low
+    if not (middle <= EIG_CUT * top and top > 0.0):
+        return False
+    m00, m11, m22 = a00 - top, a11 - top, a22 - top
+    # rows (m00, a01, a02), (a01, m11, a12), (a02, a12, m22): the largest of their cross products
+    c0 = (a01 * a12 - a02 * m11, a02 * a01 - m00 * a12, m00 * m11 - a01 * a01)
+    c1 = (a01 * m22 - a02 * a12, a02 * a02 - m00 * m22, m00 * a12 - a01 * a02)
+    c2 = (m11 * m22 - a12 * a12, a12 * a02 - a01 * m22, a01 * a12 - m11 * a02)
+    n0 = c0[0] * c0[0] + c0[1] * c0[1] + c0[2] * c0[2]
+    n1 = c1[0] * c1[0] + c1[1] * c1[1] + c1[2] * c1[2]
+    n2 = c2[0] * c2[0] + c2[1] * c2[1] + c2[2] * c2[2]
+    c, norm2 = c0, n0
+    if n1 > norm2:
+        c, norm2 = c1, n1
+    if n2 > norm2:
+        c, norm2 = c2, n2
+    if not (norm2 > 0.0 and norm2 < math.inf):
+        return False
+    scale = 1.0 / math.sqrt(norm2)
+    vx, vy, vz = c[0] * scale, c[1] * scale, c[2] * scale
+    proj = (vx * r0 + vy * r1 + vz * r2) / top
+    x[0] += proj * vx
+    x[1] += proj * vy
+    x[2] += proj * vz
+    return True
+
+
+@_jit(inline="always")
+def _qef(count, s, a, b, origin, box_lo, box_hi, row, vectors, values, x):
     """Into x: the point nearest the planes (point, normal) in the least-squares sense, biased to their mass
-    point along flat directions, clamped inside the cell box. a, vectors, values: scratch."""
-    mx = my = mz = 0.0
-    for i in range(count):
-        mx += points[i, 0] / count
-        my += points[i, 1] / count
-        mz += points[i, 2] / count
-    a[:, :] = 0.0
-    r0 = r1 = r2 = 0.0
-    for i in range(count):
-        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
-        if not (nx - nx == 0.0 and ny - ny == 0.0 and nz - nz == 0.0) or nx * nx + ny * ny + nz * nz == 0.0:
-            continue
-        dist = nx * (points[i, 0] - mx) + ny * (points[i, 1] - my) + nz * (points[i, 2] - mz)
-        r0 += nx * dist
-        r1 += ny * dist
-        r2 += nz * dist
-        a[0, 0] += nx * nx
-        a[0, 1] += nx * ny
-        a[0, 2] += nx * nz
-        a[1, 1] += ny * ny
-        a[1, 2] += ny * nz
-        a[2, 2] += nz * nz
+    point along flat directions, clamped inside the box [box_lo[row], box_hi[row]]. From sums over the
+    `count` planes, their points taken from origin[row] (so no digits cancel): s = Σ p, a = Σ n nᵀ (3×3,
+    the upper triangle set; overwritten), b = Σ n (n·p) (planes without a finite, non-zero normal count in
+    s alone). vectors, values: scratch."""
+    mx, my, mz = s[0] / count, s[1] / count, s[2] / count
+    # r = Σ n (n·(p - m)) = b - A m
+    r0 = b[0] - (a[0, 0] * mx + a[0, 1] * my + a[0, 2] * mz)
+    r1 = b[1] - (a[0, 1] * mx + a[1, 1] * my + a[1, 2] * mz)
+    r2 = b[2] - (a[0, 2] * mx + a[1, 2] * my + a[2, 2] * mz)
     a[1, 0], a[2, 0], a[2, 1] = a[0, 1], a[0, 2], a[1, 2]
-    _jacobi(a, vectors, values)
-    top = max(values[0], values[1], values[2])
     x[0], x[1], x[2] = mx, my, mz
-    if top > 0.0:
-        for e in range(3):
-            if values[e] > EIG_CUT * top:
-                proj = (vectors[0, e] * r0 + vectors[1, e] * r1 + vectors[2, e] * r2) / values[e]
-                for k in range(3):
-                    x[k] += proj * vectors[k, e]
+    if not _one_plane(a, r0, r1, r2, x):  # the common case, a smooth patch, in closed form; else Jacobi
+        _jacobi(a, vectors, values)
+        top = max(values[0], values[1], values[2])
+        if top > 0.0:
+            for e in range(3):
+                if values[e] > EIG_CUT * top:
+                    proj = (vectors[0, e] * r0 + vectors[1, e] * r1 + vectors[2, e] * r2) / values[e]
+                    for k in range(3):
+                        x[k] += proj * vectors[k, e]
     for k in range(3):
-        x[k] = min(max(x[k], cell_lo[k]), cell_hi[k])
+        x[k] = min(max(x[k] + origin[row, k], box_lo[row, k]), box_hi[row, k])
 
 
 @_jit
@@ -594,8 +628,8 @@ def _vertices(
     inner_lo, inner_hi = np.empty((total, 3)), np.empty((total, 3))
     rows = np.empty((total, 12), dtype=np.int32)
     rows_count = np.empty(total, dtype=np.int64)
-    points, edge_normals = np.empty((12, 3)), np.empty((12, 3))
-    scratch, vectors, values3, x = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+    sums, scratch, b = np.empty(3), np.empty((3, 3)), np.empty(3)
+    vectors, values3, x = np.empty((3, 3)), np.empty(3), np.empty(3)
     for q in range(cells.shape[0]):
         if counts[q + 1] == 0:
             continue
@@ -603,30 +637,47 @@ def _vertices(
         li, lj, lk = i - base[0], j - base[1], k - base[2]
         c = _config(values, li, lj, lk)
         index = (i, j, k)
-        out = offsets[q]
-        for a in range(3):
-            cell_lo[out, a], cell_hi[out, a] = _coord(grid, n, a, index[a]), _coord(grid, n, a, index[a] + 1)
-            inset = MARGIN * (cell_hi[out, a] - cell_lo[out, a])
-            # the QEF point keeps off faces shared with another cell (the box's own faces are no one else's)
-            inner_lo[out, a] = cell_lo[out, a] + (inset if index[a] > 0 else 0.0)
-            inner_hi[out, a] = cell_hi[out, a] - (inset if index[a] + 1 < n[a] else 0.0)
         for piece in range(components[c]):
             out = offsets[q] + piece
-            if piece > 0:
-                cell_lo[out], cell_hi[out] = cell_lo[out - piece], cell_hi[out - piece]
-                inner_lo[out], inner_hi[out] = inner_lo[out - piece], inner_hi[out - piece]
+            for a in range(3):
+                cell_lo[out, a], cell_hi[out, a] = _coord(grid, n, a, index[a]), _coord(grid, n, a, index[a] + 1)
+                inset = MARGIN * (cell_hi[out, a] - cell_lo[out, a])
+                # the QEF point keeps off faces shared with another cell (the box's own faces are no one else's)
+                inner_lo[out, a] = cell_lo[out, a] + (inset if index[a] > 0 else 0.0)
+                inner_hi[out, a] = cell_hi[out, a] - (inset if index[a] + 1 < n[a] else 0.0)
             m = 0
+            sums[:] = 0.0
+            scratch[:, :] = 0.0
+            b[:] = 0.0
             for edge in range(12):
-                if component_of[c, edge] == piece:
-                    axis, di, dj, dk = _edge_start(edge)
-                    row = where[((axis * size + li + di) * size + lj + dj) * size + lk + dk]
-                    rows[out, m] = row
-                    points[m] = crossings[row, :3]
-                    edge_normals[m] = crossings[row, 3:]
-                    m += 1
+                if component_of[c, edge] != piece:
+                    continue
+                axis, di, dj, dk = _edge_start(edge)
+                row = where[((axis * size + li + di) * size + lj + dj) * size + lk + dk]
+                rows[out, m] = row
+                m += 1
+                px = crossings[row, 0] - cell_lo[out, 0]
+                py = crossings[row, 1] - cell_lo[out, 1]
+                pz = crossings[row, 2] - cell_lo[out, 2]
+                sums[0] += px
+                sums[1] += py
+                sums[2] += pz
+                nx, ny, nz = crossings[row, 3], crossings[row, 4], crossings[row, 5]
+                if not (nx - nx == 0.0 and ny - ny == 0.0 and nz - nz == 0.0) or nx * nx + ny * ny + nz * nz == 0.0:
+                    continue
+                dist = nx * px + ny * py + nz * pz
+                b[0] += nx * dist
+                b[1] += ny * dist
+                b[2] += nz * dist
+                scratch[0, 0] += nx * nx
+                scratch[0, 1] += nx * ny
+                scratch[0, 2] += nx * nz
+                scratch[1, 1] += ny * ny
+                scratch[1, 2] += ny * nz
+                scratch[2, 2] += nz * nz
             rows_count[out] = m
-            _qef(points, edge_normals, m, inner_lo[out], inner_hi[out], scratch, vectors, values3, x)
-            qpoint[out] = x
+            _qef(m, sums, scratch, b, cell_lo, inner_lo, inner_hi, out, vectors, values3, x)
+            qpoint[out, 0], qpoint[out, 1], qpoint[out, 2] = x[0], x[1], x[2]
             keys[out] = _lin(n, i, j, k) * 4 + piece
     positions, found = np.empty((total, 3)), np.empty((total, 4))
     projected = np.empty(total, dtype=np.uint8)

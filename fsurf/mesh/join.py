@@ -1,10 +1,12 @@
-"""vertex keys + quads and fans by key → triangles by vertex number, compiled: the end of fsurf.app.mesh.
+"""quads and fans by vertex number or key → triangles by vertex number, compiled: the end of fsurf.app.mesh.
 
-Blocks name vertices by global keys; here every key of every face is looked
-up (a bucket table over the sorted keys, then a short binary search) and each quad is split along its
-shorter diagonal, in one parallel pass that writes the triangles in place:
-NumPy's version of the same (searchsorted, fancy indexing, where) made a
-handful of temporaries the size of the mesh and took several times longer.
+A block names its own vertices by number and the vertices it shares (its
+neighbours', and the fans' extra vertices) by global key, stored as -(key + 1);
+here each key is looked up (a bucket table over the sorted keys, then a short
+binary search) and each quad is split along its shorter diagonal, in one
+parallel pass that writes the triangles in place: NumPy's version of the same
+(searchsorted, fancy indexing, where) made a handful of temporaries the size
+of the mesh and took several times longer.
 """
 
 from __future__ import annotations
@@ -36,15 +38,21 @@ def _find(sorted_keys, order, starts, shift, key):
     return -1
 
 
+@njit(nogil=True, inline="always")
+def _vertex(sorted_keys, order, starts, shift, ref):
+    """A face's reference: a vertex number (≥ 0) as it is, a key (-(key + 1)) looked up."""
+    return ref if ref >= 0 else _find(sorted_keys, order, starts, shift, -ref - 1)
+
+
 def _join(sorted_keys, order, starts, shift, quads, fans, positions, faces, found):
     """faces[2 q], faces[2 q + 1]: quad q's triangles; faces[2 Q + f]: fan triangle f; found: 0 where a key
     was missing (its rows are dropped by the caller)."""
     nq = quads.shape[0]
     for q in prange(nq):
-        v0 = _find(sorted_keys, order, starts, shift, quads[q, 0])
-        v1 = _find(sorted_keys, order, starts, shift, quads[q, 1])
-        v2 = _find(sorted_keys, order, starts, shift, quads[q, 2])
-        v3 = _find(sorted_keys, order, starts, shift, quads[q, 3])
+        v0 = _vertex(sorted_keys, order, starts, shift, quads[q, 0])
+        v1 = _vertex(sorted_keys, order, starts, shift, quads[q, 1])
+        v2 = _vertex(sorted_keys, order, starts, shift, quads[q, 2])
+        v3 = _vertex(sorted_keys, order, starts, shift, quads[q, 3])
         ok = v0 >= 0 and v1 >= 0 and v2 >= 0 and v3 >= 0
         found[q] = ok
         if not ok:
@@ -62,7 +70,7 @@ def _join(sorted_keys, order, starts, shift, quads, fans, positions, faces, foun
     for f in prange(fans.shape[0]):
         ok = 1
         for c in range(3):
-            faces[2 * nq + f, c] = _find(sorted_keys, order, starts, shift, fans[f, c])
+            faces[2 * nq + f, c] = _vertex(sorted_keys, order, starts, shift, fans[f, c])
             if faces[2 * nq + f, c] < 0:
                 ok = 0
         found[nq + f] = ok
@@ -82,7 +90,8 @@ def load():
 
 
 def join(sorted_keys, order, quads, fans, positions) -> tuple[np.ndarray, int]:
-    """(triangles (T, 3) int64 by vertex number, how many faces were dropped for a missing vertex)."""
+    """(triangles (T, 3) int64 by vertex number, how many faces were dropped for a missing vertex); keys
+    are looked up in sorted_keys, whose vertex numbers are `order`."""
     faces = np.empty((2 * len(quads) + len(fans), 3), dtype=np.int64)
     found = np.empty(len(quads) + len(fans), dtype=np.uint8)
     top = int(sorted_keys[-1]) if sorted_keys.size else 0
