@@ -13,7 +13,7 @@ the exact surface: points spread over every triangle (8 a triangle, at most
 far they moved, in cells. 'vertex' is the same for the vertices (the largest),
 relative to the box's longest side. 'closed' is trimesh's is_watertight, for
 surfaces the box does not cut. Timings are one run each, after a warm-up run
-that compiles (or loads) everything.
+that compiles (or loads) everything (F's packet kernel included).
 """
 
 from __future__ import annotations
@@ -101,11 +101,12 @@ def _measure(method: str, name: str, resolution: int, data: str, queue) -> None:
     text = text.format(data=data)
     base_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
-    def run():
+    def run(warm_up=False):
         if method == "fsurf":
             from fsurf.app.mesh import mesh
 
-            m = mesh(text, bounds=bounds, resolution=resolution)
+            # the warm-up loads F's packet kernel too, which a small mesh would not (the timed one does)
+            m = mesh(text, bounds=bounds, resolution=resolution, packet=True if warm_up else None)
             return m.vertices, m.faces, m.stats.get("unprojected", 0)
         from skimage.measure import marching_cubes
 
@@ -124,7 +125,7 @@ def _measure(method: str, name: str, resolution: int, data: str, queue) -> None:
         import skimage.measure  # noqa: F401
     run_small = resolution  # a warm-up at a small size compiles or loads every kernel
     resolution = min(16, resolution)
-    run()
+    run(warm_up=True)
     resolution = run_small
     base_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     start = time.perf_counter()

@@ -112,3 +112,17 @@ def test_a_shell_thinner_than_a_cell_stays_closed_where_it_is_seen():
     assert tm.is_watertight and tm.is_winding_consistent
     r = np.linalg.norm(m.vertices, axis=1)
     assert np.abs(r**2 - 1).max() < 0.01 + 1e-9  # every vertex on (or between) the shell's two spheres
+
+
+def test_the_packet_kernel_makes_the_point_kernels_mesh():
+    """Blocks evaluate F in batches through its vectorised packet kernel or point by point: the same mesh,
+    vertices within rounding (vecmath is within an ulp of libm), also with the cap and across blocks."""
+    text = "sin(3x) sin(3y) sin(3z) = -0.1"
+    for kwargs in (dict(block=8), dict(cap=True)):
+        point = mesh(text, bounds=(-1, 1), resolution=16, packet=False, **kwargs)
+        packet = mesh(text, bounds=(-1, 1), resolution=16, packet=True, **kwargs)
+        assert packet.stats["packet"] and not point.stats["packet"]
+        assert len(point.faces) == len(packet.faces) and len(point.vertices) == len(packet.vertices)
+        np.testing.assert_allclose(np.sort(packet.vertices, axis=0), np.sort(point.vertices, axis=0), atol=1e-12)
+        tm = trimesh.Trimesh(packet.vertices, packet.faces, process=False)
+        assert tm.is_winding_consistent and (tm.is_watertight or not kwargs.get("cap"))
