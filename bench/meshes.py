@@ -11,7 +11,8 @@ kernels included; 'base MB' is the same process before meshing). Distances to
 the exact surface: points spread over every triangle (8 a triangle, at most
 400,000) are moved onto F = 0 by Newton along ∇F; 'median' and 'max' are how
 far they moved, in cells. 'vertex' is the same for the vertices (the largest),
-relative to the box's longest side. 'closed' is trimesh's is_watertight, for
+relative to the box's longest side; 'N' the resolution meshed at (with refine, the
+finest tried). 'closed' is trimesh's is_watertight, for
 surfaces the box does not cut. Timings are one run each, after a warm-up run
 that compiles (or loads) everything (F's packet kernel included).
 """
@@ -36,8 +37,10 @@ SCENES = {
     "eggcrate": ("sin(x) sin(y) sin(z) = -0.1", (-5.0, 5.0), 128, False),
     "gyroid-sphere": (GYROID, (-1.0, 1.0), 256, True),
     "thin-shell": ("abs(x^2 + y^2 + z^2 - 1) = 0.01", (-1.2, 1.2), 128, True),
+    "thin-shell-refined": ("abs(x^2 + y^2 + z^2 - 1) = 0.01", (-1.2, 1.2), 128, True),
     "octahedron": ('fourier("{data}", terms=125, select=lowest) = 0', (-1.5, 1.5), 128, True),
 }
+REFINED = {"thin-shell-refined"}  # fsurf.mesh with refine=True (finer while cells hide surface); no marching cubes row
 QUICK_RESOLUTION = 32
 POINTS_PER_TRIANGLE = 8
 MAX_POINTS = 400_000
@@ -106,7 +109,9 @@ def _measure(method: str, name: str, resolution: int, data: str, queue) -> None:
             from fsurf.app.mesh import mesh
 
             # the warm-up loads F's packet kernel too, which a small mesh would not (the timed one does)
-            m = mesh(text, bounds=bounds, resolution=resolution, packet=True if warm_up else None)
+            packet = True if warm_up else None
+            m = mesh(text, bounds=bounds, resolution=resolution, packet=packet, refine=name in REFINED)
+            used.append(m.stats.get("resolution", resolution))
             return m.vertices, m.faces, m.stats.get("unprojected", 0)
         from skimage.measure import marching_cubes
 
@@ -119,6 +124,7 @@ def _measure(method: str, name: str, resolution: int, data: str, queue) -> None:
         verts, faces, _, _ = marching_cubes(values, level=0.0, spacing=(h, h, h))
         return verts + bounds[0], faces.astype(np.int64), 0
 
+    used = []  # the resolution each fsurf mesh ended at (refine: finer)
     import fsurf.app.mesh  # noqa: F401  (imports and compiled parts loaded before the clock starts)
 
     if method != "fsurf":
@@ -131,6 +137,8 @@ def _measure(method: str, name: str, resolution: int, data: str, queue) -> None:
     start = time.perf_counter()
     vertices, faces, unprojected = run()
     seconds = time.perf_counter() - start
+    if used:
+        resolution = used[-1]
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     evaluate = _evaluator(text, bounds)
     cell = (bounds[1] - bounds[0]) / resolution
@@ -168,7 +176,7 @@ def run(scenes=None, quick=False, resolution=None, log=print) -> list[dict]:
         data = _octahedron_data(Path(folder))
         for name in scenes or SCENES:
             size = resolution or (QUICK_RESOLUTION if quick else SCENES[name][2])
-            for method in ("fsurf", "mc"):
+            for method in ("fsurf",) if name in REFINED else ("fsurf", "mc"):
                 queue = context.Queue()
                 process = context.Process(target=_measure, args=(method, name, size, data, queue))
                 process.start()

@@ -53,6 +53,7 @@ COMPILED_MODULES = (
     "march/roots.py",
     "march/cells.py",
     "mesh/cells.py",
+    "mesh/unseen.py",
     "mesh/join.py",
     "mesh/distance.py",
     "shade.py",

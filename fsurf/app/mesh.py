@@ -43,6 +43,7 @@ MAX_RESOLUTION = 4096  # cells an axis: beyond it the lattice's keys and the mes
 BLOCK = 64  # cells a side of one block (a power of two): each costs ~10 ms of calls and numpy besides its work
 BLOCKS_PER_TASK = 2  # blocks a worker process takes at once
 IN_FLIGHT_PER_THREAD = 2  # blocks queued per thread: memory holds only these besides the results
+REFINE_FACTOR = 8  # `refine` meshes at most at 8 times the resolution asked for
 PACKET_CELLS = 4_000_000  # a mesh whose candidate blocks hold this many cells compiles F's packet kernel
 # (fsurf.kernels.packet: seconds, once per equation and machine); smaller ones use it only once it is compiled
 LEAF = 4  # the octree's smallest node, in cells: its cells are sampled at their corners (an interval
@@ -137,6 +138,7 @@ class Prepared:
     names: tuple = ()
     text: str = ""
     packet: object = None  # F's packet kernel (fsurf.kernels.packet), None: the point kernel alone
+    check_unseen: bool = False  # count the cells that hold surface their corners do not show (fsurf.mesh.unseen)
 
     def with_packet(self, compile: bool) -> bool:
         """Load F's packet kernel (compiling it when `compile`); whether the blocks will use it."""
@@ -229,6 +231,15 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     local = cells - base
     mask[local[:, 0], local[:, 1], local[:, 2]] = 1
     owned = np.all(cells >= b0, axis=1).astype(np.uint8)
+    unseen = 0
+    if prep.check_unseen:
+        from fsurf.mesh import unseen as meshunseen
+
+        unseen = int(
+            meshunseen.load()(
+                prep.surface, prep.interval, prep.params, grid, n, base, values, cells, owned, meshunseen.DEPTH
+            ).sum()
+        )
     keys, positions, normals, projected = vertices(
         prep.surface, packet, use_packet, prep.params, grid, n, base, values, gradients, cells, owned, components,
         component_of, prep.tol,
@@ -249,6 +260,8 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
         "tube_fans": int((tube & keep).sum()),
         "quads_dropped": int(dropped.sum()),
     }
+    if prep.check_unseen:
+        counts["unseen"] = unseen
     # the block's own vertices by number; a cell's key is its number block by block (fsurf.mesh.cells._lin),
     # whose remainder by block³ places it in its block
     order = np.argsort(keys, kind="stable")
@@ -284,6 +297,7 @@ def mesh(
     progress: Callable[[int, int], None] | None = None,
     block: int = BLOCK,
     packet: bool | None = None,
+    refine: bool = False,
 ) -> Mesh:
     """Mesh an equation's surface inside its bounds: a Mesh (vertices, faces, normals).
 
@@ -296,8 +310,28 @@ def mesh(
     `scheduler` (a Dask address) spread the blocks; `progress(done, total)`
     hears of each block. `packet`: evaluate F with its vectorised packet kernel (True), with the
     point kernel alone (False), or (None) with the packet kernel where it is compiled already or the
-    mesh is large (PACKET_CELLS).
+    mesh is large (PACKET_CELLS). `refine`: find the cells that hold surface their corners do not
+    show (fsurf.mesh.unseen: a shell or tube thinner than a cell) and, while there are any, mesh again
+    at twice the resolution, up to REFINE_FACTOR times the one asked for (uniformly: not adaptive, but
+    the same crack-free lattice); the stats say the resolution used and the unseen cells left.
     """
+    out = _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, refine)
+    if not refine:
+        return out
+    # mesh finer while cells hold surface their corners do not show; the stats list each try
+    tried, limit = [[int(resolution), out.stats["unseen"]]], min(MAX_RESOLUTION, REFINE_FACTOR * int(resolution))
+    spent = out.stats["total_s"]
+    while out.stats["unseen"] and 2 * tried[-1][0] <= limit:
+        finer = 2 * tried[-1][0]
+        out = _mesh_once(source, bounds, finer, cap, env, workers, scheduler, progress, block, packet, True)
+        tried.append([finer, out.stats["unseen"]])
+        spent += out.stats["total_s"]
+    out.stats.update(tried=tried, resolution=tried[-1][0], total_s=spent)
+    return out
+
+
+def _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, check_unseen):
+    """One mesh at one resolution (see mesh); `check_unseen` counts the unseen cells (fsurf.mesh.unseen)."""
     from fsurf.scene import Scene, normalise_bounds, scene_from_text
 
     start = time.perf_counter()
@@ -312,6 +346,7 @@ def mesh(
     if block < 2 or block & (block - 1):
         raise FsurfError(f"the block size must be a power of two, got {block}")
     prep = prepare(scene, resolution, cap)
+    prep.check_unseen = bool(check_unseen)
     from fsurf.mesh import cells as meshcells
     from fsurf.mesh import join as meshjoin
 
@@ -325,7 +360,7 @@ def mesh(
     if scheduler or (workers is not None and workers != 1):
         if text is None:
             raise FsurfError("meshing in worker processes needs the scene as text")
-        results = _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, use_packet)
+        results = _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, prep)
     else:
         results = _threaded(prep, origins, block, progress)
     t1 = time.perf_counter()
@@ -445,7 +480,7 @@ def _threaded(prep: Prepared, origins, block: int, progress) -> list[BlockResult
                 future.cancel()
 
 
-def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, packet):
+def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, prep):
     """The blocks as tasks for fsurf.app.batch: local worker processes or a Dask cluster."""
     from fsurf.app import batch
 
@@ -458,8 +493,9 @@ def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler
             cap=bool(cap),
             block=block,
             origins=tuple(map(tuple, chunk)),
-            packet=packet,
-        )  # fmt: skip
+            packet=prep.packet is not None,
+            check_unseen=prep.check_unseen,
+        )
         for chunk in np.array_split(origins, max(1, math.ceil(len(origins) / BLOCKS_PER_TASK)))
         if len(chunk)
     ]
@@ -484,6 +520,7 @@ class MeshTask:
     origins: tuple = ()
     key: object = None
     packet: bool = False  # with F's packet kernel (compiled by the caller; a worker on another machine compiles it)
+    check_unseen: bool = False  # count the cells that hold surface their corners do not show
 
     def run(self, progress=None) -> list[BlockResult]:
         from fsurf.scene import scene_from_text
@@ -494,6 +531,7 @@ class MeshTask:
         prep = prepare(scene, self.resolution, self.cap)
         if self.packet:
             prep.with_packet(compile=True)
+        prep.check_unseen = self.check_unseen
         out = []
         for origin in self.origins:
             if progress is not None:

@@ -76,7 +76,7 @@ def warm(report: Callable[[Warmed], None] | None = None) -> list[Warmed]:
                 report(out[-1])
         for text in SCENES:
             render(scene_from_text(text, source="<warmup>"))
-        mesh("x^2 + y^2 + z^2 = 1", bounds=(-1.5, 1.5), resolution=8)  # the mesher's serial stages too
+        mesh("x^2 + y^2 + z^2 = 1", bounds=(-1.5, 1.5), resolution=8, refine=True)  # the mesher's serial stages too
     finally:
         jitcache.announce = announce
     return out

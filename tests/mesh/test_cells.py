@@ -126,3 +126,22 @@ def test_the_packet_kernel_makes_the_point_kernels_mesh():
         np.testing.assert_allclose(np.sort(packet.vertices, axis=0), np.sort(point.vertices, axis=0), atol=1e-12)
         tm = trimesh.Trimesh(packet.vertices, packet.faces, process=False)
         assert tm.is_winding_consistent and (tm.is_watertight or not kwargs.get("cap"))
+
+
+def test_refine_finds_a_shell_the_corners_miss_and_meshes_it_whole():
+    """A shell thinner than a cell: the corners see parts of it; fsurf.mesh.unseen proves the rest is there,
+    and `refine` meshes finer until no cell hides surface: the whole shell, closed (area 4π (1.1 + 0.9))."""
+    text, bounds = "abs(x^2 + y^2 + z^2 - 1) = 0.1", (-1.5, 1.5)
+    coarse = mesh(text, bounds=bounds, resolution=8, packet=False)
+    refined = mesh(text, bounds=bounds, resolution=8, packet=False, refine=True)
+    tried = refined.stats["tried"]
+    assert tried[0] == [8, tried[0][1]] and tried[0][1] > 0 and tried[-1][1] == 0
+    assert refined.stats["resolution"] == tried[-1][0] > 8
+    tm = trimesh.Trimesh(refined.vertices, refined.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent
+    whole = 8 * np.pi
+    assert abs(tm.area - whole) < 0.02 * whole
+    assert trimesh.Trimesh(coarse.vertices, coarse.faces, process=False).area < 0.9 * whole
+    # where the corners show all of the surface, no cell is reported
+    sphere = mesh(SPHERE, bounds=(-1.5, 1.5), resolution=12, packet=False, refine=True)
+    assert sphere.stats["tried"] == [[12, 0]]

@@ -1,0 +1,133 @@
+"""one block's cells + corner samples → the cells that hold surface their corners do not show, compiled.
+
+Dual contouring reads a cell's surface from F's signs at its 8 corners, so a
+part of the surface that passes between them (a shell or a tube thinner than
+a cell) is lost without a trace. `unseen` looks for it in two ways, each
+with interval bounds of F subdivided DEPTH levels deep and samples where the
+bounds allow 0: along every lattice edge whose two ends agree in sign (a
+sample of the other sign: the edge crosses the surface twice, a sheet the
+corners miss), and through every cell whose 8 corners all agree (an octree
+over the cell, its smallest nodes sampled at their corners and centres). A
+sample of the other sign proves that surface runs through the cell unseen.
+It finds such surface where it is at least 1/2^DEPTH of a cell thick (and
+may find thinner); it never reports a cell that holds no surface (F undefined
+counts as outside, as it does for the mesh).
+fsurf.app.mesh counts these cells (`unseen` in the stats) and, with
+`refine`, meshes again at twice the resolution until there are none.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from numba import njit, types
+
+from fsurf.jitcache import compiled_modules
+from fsurf.kernels.signatures import interval_type, surface_type
+from fsurf.mesh.cells import _config, _coord, _negative, _value
+
+DEPTH = 3  # levels below a cell: its smallest nodes are 1/8 of a cell a side
+
+
+@njit(nogil=True, error_model="numpy")
+def _may_hold_box(interval, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
+    """Whether G may be 0 in the box (fsurf.mesh.cells._may_hold for a box of any size)."""
+    r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
+    flo, fhi = r[0], r[1]
+    if not (flo <= fhi):
+        return False  # undefined everywhere in the box
+    if grid[9] != 0.0:  # with the cap G = max(F, d), d ≤ 0 in the box and 0 on its faces
+        on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
+        return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5])
+    return flo <= 0.0 <= fhi
+
+
+def _unseen(surface, interval, params, grid, n, base, values, cells, owned, depth):
+    """1 for each owned cell of `cells` whose corners agree in sign but which holds surface (see the module)."""
+    flags = np.zeros(cells.shape[0], dtype=np.uint8)
+    stack = np.empty((8 * depth + 8, 4))  # a node: its lowest corner and its side
+    for q in range(cells.shape[0]):
+        if not owned[q]:
+            continue
+        li, lj, lk = cells[q, 0] - base[0], cells[q, 1] - base[1], cells[q, 2] - base[2]
+        c = _config(values, li, lj, lk)
+        inside = _negative(values[li, lj, lk])
+        x0, y0, z0 = (_coord(grid, n, 0, cells[q, 0]), _coord(grid, n, 1, cells[q, 1]), _coord(grid, n, 2, cells[q, 2]))
+        side = (
+            _coord(grid, n, 0, cells[q, 0] + 1) - x0,
+            _coord(grid, n, 1, cells[q, 1] + 1) - y0,
+            _coord(grid, n, 2, cells[q, 2] + 1) - z0,
+        )
+        # the cell's three edges from its lowest corner (each lattice edge is some cell's): one whose ends
+        # agree but which crosses the surface (twice or more) holds a sheet the corners do not show
+        for axis in range(3):
+            far = values[li + (axis == 0), lj + (axis == 1), lk + (axis == 2)]
+            if _negative(far) != inside:
+                continue
+            top = 1
+            stack[0, 0], stack[0, 3] = 0.0, 1.0  # the part [t, t + share) of the edge
+            while top > 0 and not flags[q]:
+                top -= 1
+                t, share = stack[top, 0], stack[top, 3]
+                lo_x, lo_y, lo_z = (
+                    x0 + (axis == 0) * t * side[0],
+                    y0 + (axis == 1) * t * side[1],
+                    z0 + (axis == 2) * t * side[2],
+                )
+                hi_x = lo_x + (axis == 0) * share * side[0]
+                hi_y = lo_y + (axis == 1) * share * side[1]
+                hi_z = lo_z + (axis == 2) * share * side[2]
+                if not _may_hold_box(interval, params, grid, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z):
+                    continue
+                if share * (1 << depth) > 1.5:
+                    stack[top, 0], stack[top, 3] = t, 0.5 * share
+                    stack[top + 1, 0], stack[top + 1, 3] = t + 0.5 * share, 0.5 * share
+                    top += 2
+                    continue
+                for point in range(3):
+                    u = 0.5 * point
+                    px, py, pz = lo_x + u * (hi_x - lo_x), lo_y + u * (hi_y - lo_y), lo_z + u * (hi_z - lo_z)
+                    if _negative(_value(surface, params, grid, px, py, pz)[0]) != inside:
+                        flags[q] = 1
+                        break
+        if flags[q] or (c != 0 and c != 255):
+            continue  # found, or the corners show the surface (inside the cell it is checked along edges only)
+        stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = x0, y0, z0, 1.0
+        top = 1
+        while top > 0 and not flags[q]:
+            top -= 1
+            x, y, z, share = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3]
+            hx, hy, hz = share * side[0], share * side[1], share * side[2]
+            if not _may_hold_box(interval, params, grid, x, x + hx, y, y + hy, z, z + hz):
+                continue
+            if share * (1 << depth) > 1.5:
+                half = 0.5 * share
+                for child in range(8):
+                    stack[top, 0] = x + (child & 1) * 0.5 * hx
+                    stack[top, 1] = y + ((child >> 1) & 1) * 0.5 * hy
+                    stack[top, 2] = z + (child >> 2) * 0.5 * hz
+                    stack[top, 3] = half
+                    top += 1
+                continue
+            # a smallest node that may hold surface: its corners and centre
+            for corner in range(9):
+                if corner == 8:
+                    px, py, pz = x + 0.5 * hx, y + 0.5 * hy, z + 0.5 * hz
+                else:
+                    px, py, pz = x + (corner & 1) * hx, y + ((corner >> 1) & 1) * hy, z + (corner >> 2) * hz
+                if _negative(_value(surface, params, grid, px, py, pz)[0]) != inside:
+                    flags[q] = 1
+                    break
+    return flags
+
+
+@functools.cache
+def load():
+    """The compiled stage (numba's cache keeps it per machine), serial like fsurf.mesh.cells' stages."""
+    f8, i8, u8 = types.float64, types.int64, types.uint8
+    signature = u8[::1](
+        surface_type, interval_type, f8[::1], f8[::1], i8[::1], i8[::1], f8[:, :, ::1], i8[:, ::1], u8[::1], i8
+    )
+    with compiled_modules():
+        return njit(signature, cache=True, nogil=True, error_model="numpy")(_unseen)
