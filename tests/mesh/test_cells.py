@@ -67,9 +67,11 @@ def test_cube_edges_and_corners_stay_sharp():
 
 
 def test_thin_tube_stays_manifold():
-    # a tube thinner than a cell along a face diagonal: pieces meet along two arcs of one face
+    # a tube thinner than a cell along a face diagonal: pieces meet along two arcs of one face. At resolution
+    # 10 it runs between the corners (an empty mesh); refine finds it and meshes finer until the corners see it
     text = "(x - y)^2/2 + (z - 0.05)^2 = 0.02^2"
-    m = mesh(text, bounds=((-1, 1), (-1, 1), (-0.45, 0.55)), resolution=10)
+    m = mesh(text, bounds=((-1, 1), (-1, 1), (-0.45, 0.55)), resolution=10, refine=True)
+    assert m.stats["tried"][0][1] > 0 and len(m.faces) > 0
     tm = trimesh.Trimesh(m.vertices, m.faces, process=False)
     edges = np.sort(tm.edges, axis=1)
     _, counts = np.unique(edges, axis=0, return_counts=True)
