@@ -43,7 +43,10 @@ MAX_RESOLUTION = 4096  # cells an axis: beyond it the lattice's keys and the mes
 BLOCK = 64  # cells a side of one block (a power of two): each costs ~10 ms of calls and numpy besides its work
 BLOCKS_PER_TASK = 2  # blocks a worker process takes at once
 IN_FLIGHT_PER_THREAD = 2  # blocks queued per thread: memory holds only these besides the results
-LEAF = 2  # the octree's smallest node, in cells: its cells are sampled at their corners (an interval
+REFINE_FACTOR = 8  # `refine` meshes at most at 8 times the resolution asked for
+PACKET_CELLS = 4_000_000  # a mesh whose candidate blocks hold this many cells compiles F's packet kernel
+# (fsurf.kernels.packet: seconds, once per equation and machine); smaller ones use it only once it is compiled
+LEAF = 4  # the octree's smallest node, in cells: its cells are sampled at their corners (an interval
 # evaluation costs 20-30 point evaluations, more than sampling the corners of the cells it would rule out)
 
 _UNSET = object()  # bounds not given: the scene's own
@@ -131,6 +134,23 @@ class Prepared:
     params: np.ndarray
     grid: Grid
     tol: float
+    expr: object = None  # F as the kernels were made from it, and its parameters and text: for the packet kernel
+    names: tuple = ()
+    text: str = ""
+    packet: object = None  # F's packet kernel (fsurf.kernels.packet), None: the point kernel alone
+    check_unseen: bool = False  # count the cells that hold surface their corners do not show (fsurf.mesh.unseen)
+
+    def with_packet(self, compile: bool) -> bool:
+        """Load F's packet kernel (compiling it when `compile`); whether the blocks will use it."""
+        from fsurf.kernels import packet as packet_kernels
+
+        if self.packet is None:
+            try:
+                made = packet_kernels.load_packet(self.expr, self.names, self.text, compile=compile)
+            except FsurfError:
+                made = None
+            self.packet = None if made is None else made.kernel
+        return self.packet is not None
 
 
 def prepare(scene, resolution, cap: bool) -> Prepared:
@@ -156,14 +176,17 @@ def prepare(scene, resolution, cap: bool) -> Prepared:
     except FsurfError as err:
         raise FsurfError(f"meshing needs interval bounds of F, and {err}") from None
     params = surface.parameter_array(scene.env.parameters)
-    return Prepared(surface.surface, interval, params, grid, scene.march_settings().tol)
+    return Prepared(surface.surface, interval, params, grid, scene.march_settings().tol, expr, names, equation.text)
 
 
 @dataclass
 class BlockResult:
-    """One block's share: its cells' vertices, its edges' quads, its fans, and counts."""
+    """One block's share: its cells' vertices, its edges' quads and its fans (vertex numbers in the block, or
+    -(key + 1) for vertices made elsewhere), the keys and numbers of its vertices that other blocks' faces
+    use (those of its cells on its upper faces), and counts."""
 
-    keys: np.ndarray
+    export_keys: np.ndarray
+    export_rows: np.ndarray
     positions: np.ndarray
     normals: np.ndarray
     quads: np.ndarray
@@ -191,6 +214,8 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     from fsurf.mesh import table as meshtable
 
     _, sample, vertices, faces, fans = meshcells.load()
+    use_packet = prep.packet is not None
+    packet = prep.packet if use_packet else meshcells.no_packet()
     components, component_of, arcs = meshtable.cell_tables()
     partner, arc = meshtable.face_tables()
     grid, n = prep.grid.array(), np.append(prep.grid.n(), block)
@@ -201,14 +226,24 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     cells = (leaves[:, None, :] + meshcells.offsets(LEAF)[None]).reshape(-1, 3)
     cells = np.ascontiguousarray(cells[np.all((cells >= r0) & (cells < r1), axis=1)])
     size = block + 2
-    values, _ = sample(prep.surface, prep.params, grid, n, base, cells, size)
+    values, gradients, _ = sample(prep.surface, packet, use_packet, prep.params, grid, n, base, cells, size)
     mask = np.zeros((size, size, size), dtype=np.uint8)
     local = cells - base
     mask[local[:, 0], local[:, 1], local[:, 2]] = 1
     owned = np.all(cells >= b0, axis=1).astype(np.uint8)
+    unseen = 0
+    if prep.check_unseen:
+        from fsurf.mesh import unseen as meshunseen
+
+        unseen = int(
+            meshunseen.load()(
+                prep.surface, prep.interval, prep.params, grid, n, base, values, cells, owned, meshunseen.DEPTH
+            ).sum()
+        )
     keys, positions, normals, projected = vertices(
-        prep.surface, prep.params, grid, n, base, values, cells, owned, components, component_of, prep.tol
-    )
+        prep.surface, packet, use_packet, prep.params, grid, n, base, values, gradients, cells, owned, components,
+        component_of, prep.tol,
+    )  # fmt: skip
     quads, tube, edges, dropped = faces(values, base, n, cells, owned, mask, component_of, arcs)
     keep = dropped == 0
     triangles, extra_keys, extra_positions, extra_normals = fans(
@@ -225,10 +260,29 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
         "tube_fans": int((tube & keep).sum()),
         "quads_dropped": int(dropped.sum()),
     }
+    if prep.check_unseen:
+        counts["unseen"] = unseen
+    # the block's own vertices by number; a cell's key is its number block by block (fsurf.mesh.cells._lin),
+    # whose remainder by block³ places it in its block
+    order = np.argsort(keys, kind="stable")
+    in_block = (keys // 4) % block**3
+    on_top = ((in_block // block**2 == block - 1) | ((in_block // block) % block == block - 1)) | (
+        in_block % block == block - 1
+    )
+    export_rows = np.flatnonzero(on_top)
     return BlockResult(
-        keys, positions, normals, np.ascontiguousarray(quads[plain]), triangles, extra_keys, extra_positions,
-        extra_normals, counts,
+        keys[export_rows], export_rows, positions, normals, _local(keys, order, quads[plain]),
+        _local(keys, order, triangles), extra_keys, extra_positions, extra_normals, counts,
     )  # fmt: skip
+
+
+def _local(keys: np.ndarray, order: np.ndarray, refs: np.ndarray) -> np.ndarray:
+    """Vertex keys → the block's vertex numbers where the block made them, else -(key + 1) (fsurf.mesh.join)."""
+    if not keys.size:
+        return np.ascontiguousarray(-refs - 1)
+    sorted_keys = keys[order]
+    at = np.minimum(np.searchsorted(sorted_keys, refs), keys.size - 1)
+    return np.ascontiguousarray(np.where(sorted_keys[at] == refs, order[at], -refs - 1))
 
 
 def mesh(
@@ -242,6 +296,8 @@ def mesh(
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     block: int = BLOCK,
+    packet: bool | None = None,
+    refine: bool = False,
 ) -> Mesh:
     """Mesh an equation's surface inside its bounds: a Mesh (vertices, faces, normals).
 
@@ -252,8 +308,30 @@ def mesh(
     on the box's faces, so a surface the box cuts becomes a solid. `workers`
     (1: this process, with numba's threads; N: N local processes) and
     `scheduler` (a Dask address) spread the blocks; `progress(done, total)`
-    hears of each block.
+    hears of each block. `packet`: evaluate F with its vectorised packet kernel (True), with the
+    point kernel alone (False), or (None) with the packet kernel where it is compiled already or the
+    mesh is large (PACKET_CELLS). `refine`: find the cells that hold surface their corners do not
+    show (fsurf.mesh.unseen: a shell or tube thinner than a cell) and, while there are any, mesh again
+    at twice the resolution, up to REFINE_FACTOR times the one asked for (uniformly: not adaptive, but
+    the same crack-free lattice); the stats say the resolution used and the unseen cells left.
     """
+    out = _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, refine)
+    if not refine:
+        return out
+    # mesh finer while cells hold surface their corners do not show; the stats list each try
+    tried, limit = [[int(resolution), out.stats["unseen"]]], min(MAX_RESOLUTION, REFINE_FACTOR * int(resolution))
+    spent = out.stats["total_s"]
+    while out.stats["unseen"] and 2 * tried[-1][0] <= limit:
+        finer = 2 * tried[-1][0]
+        out = _mesh_once(source, bounds, finer, cap, env, workers, scheduler, progress, block, packet, True)
+        tried.append([finer, out.stats["unseen"]])
+        spent += out.stats["total_s"]
+    out.stats.update(tried=tried, resolution=tried[-1][0], total_s=spent)
+    return out
+
+
+def _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, check_unseen):
+    """One mesh at one resolution (see mesh); `check_unseen` counts the unseen cells (fsurf.mesh.unseen)."""
     from fsurf.scene import Scene, normalise_bounds, scene_from_text
 
     start = time.perf_counter()
@@ -268,24 +346,28 @@ def mesh(
     if block < 2 or block & (block - 1):
         raise FsurfError(f"the block size must be a power of two, got {block}")
     prep = prepare(scene, resolution, cap)
+    prep.check_unseen = bool(check_unseen)
     from fsurf.mesh import cells as meshcells
     from fsurf.mesh import join as meshjoin
 
     meshcells.load()
     meshjoin.load()
-    compile_s = time.perf_counter() - start
-    t0 = time.perf_counter()
     origins = candidate_blocks(prep, block)
+    large = len(origins) * block**3 >= PACKET_CELLS
+    use_packet = packet is not False and prep.with_packet(compile=bool(packet) or large)
+    compile_s = time.perf_counter() - start  # with the blocks' interval test, which is short
+    t0 = time.perf_counter()
     if scheduler or (workers is not None and workers != 1):
         if text is None:
             raise FsurfError("meshing in worker processes needs the scene as text")
-        results = _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress)
+        results = _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, prep)
     else:
         results = _threaded(prep, origins, block, progress)
     t1 = time.perf_counter()
     out = assemble(results)
     out.stats.update(
         blocks=int(len(origins)),
+        packet=use_packet,
         cells=list(prep.grid.cells),
         cell_size=float(prep.grid.size.max()),
         compile_s=compile_s,
@@ -297,7 +379,8 @@ def mesh(
 
 
 def assemble(results: list[BlockResult]) -> Mesh:
-    """The blocks' pieces as one mesh: keys → indices, quads split along their shorter diagonal (fsurf.mesh.join).
+    """The blocks' pieces as one mesh: shared keys → indices, quads split along their shorter diagonal
+    (fsurf.mesh.join).
 
     The blocks' arrays are let go of as they are gathered (the list is emptied),
     so memory holds the mesh about twice at most, not three times.
@@ -308,24 +391,30 @@ def assemble(results: list[BlockResult]) -> Mesh:
     for r in results:
         for name, value in r.counts.items():
             counts[name] = counts.get(name, 0) + value
-    keys = _gather(results, "keys", (0,), np.int64)
+    offset = 0
+    for r in results:  # block numbers → mesh numbers
+        for refs in (r.quads, r.triangles):
+            np.add(refs, offset, out=refs, where=refs >= 0)
+        r.export_rows = r.export_rows + offset
+        offset += len(r.positions)
+    shared_keys = _gather(results, "export_keys", (0,), np.int64)
+    shared_rows = _gather(results, "export_rows", (0,), np.int64)
     positions = _gather(results, "positions", (0, 3), np.float64)
     normals = _gather(results, "normals", (0, 3), np.float64)
     extra_keys = _gather(results, "extra_keys", (0,), np.int64)
     if extra_keys.size:  # fan vertices are made by each block that needs them: keep one of each
         extra_keys, first = np.unique(extra_keys, return_index=True)
-        keys = np.concatenate([keys, extra_keys])
+        shared_keys = np.concatenate([shared_keys, extra_keys])
+        shared_rows = np.concatenate([shared_rows, len(positions) + np.arange(len(extra_keys))])
         positions = np.concatenate([positions, _gather(results, "extra_positions", (0, 3), np.float64)[first]])
         normals = np.concatenate([normals, _gather(results, "extra_normals", (0, 3), np.float64)[first]])
     quads = _gather(results, "quads", (0, 4), np.int64)
     fans = _gather(results, "triangles", (0, 3), np.int64)
     results.clear()
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = np.ascontiguousarray(keys[order])
-    vertex_count = keys.size
-    del keys
-    faces, lost = meshjoin.join(sorted_keys, order, quads, fans, positions)
-    del quads, fans, sorted_keys, order
+    order = np.argsort(shared_keys, kind="stable")
+    vertex_count = len(positions)
+    faces, lost = meshjoin.join(np.ascontiguousarray(shared_keys[order]), shared_rows[order], quads, fans, positions)
+    del quads, fans
     # drop vertices no face uses (a piece whose quads all lie on the box's faces) and renumber
     used = np.zeros(vertex_count, dtype=bool)
     used[faces.ravel()] = True
@@ -391,14 +480,22 @@ def _threaded(prep: Prepared, origins, block: int, progress) -> list[BlockResult
                 future.cancel()
 
 
-def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress):
+def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler, progress, prep):
     """The blocks as tasks for fsurf.app.batch: local worker processes or a Dask cluster."""
     from fsurf.app import batch
 
     bounds = "bounds " + ", ".join(f"{lo!r}:{hi!r}" for lo, hi in scene.bounds)
     script = f"{text}\n{bounds}"
     tasks = [
-        MeshTask(script, resolution=int(resolution), cap=bool(cap), block=block, origins=tuple(map(tuple, chunk)))
+        MeshTask(
+            script,
+            resolution=int(resolution),
+            cap=bool(cap),
+            block=block,
+            origins=tuple(map(tuple, chunk)),
+            packet=prep.packet is not None,
+            check_unseen=prep.check_unseen,
+        )
         for chunk in np.array_split(origins, max(1, math.ceil(len(origins) / BLOCKS_PER_TASK)))
         if len(chunk)
     ]
@@ -422,6 +519,8 @@ class MeshTask:
     block: int = BLOCK
     origins: tuple = ()
     key: object = None
+    packet: bool = False  # with F's packet kernel (compiled by the caller; a worker on another machine compiles it)
+    check_unseen: bool = False  # count the cells that hold surface their corners do not show
 
     def run(self, progress=None) -> list[BlockResult]:
         from fsurf.scene import scene_from_text
@@ -430,6 +529,9 @@ class MeshTask:
 
     def run_scene(self, scene, progress=None) -> list[BlockResult]:
         prep = prepare(scene, self.resolution, self.cap)
+        if self.packet:
+            prep.with_packet(compile=True)
+        prep.check_unseen = self.check_unseen
         out = []
         for origin in self.origins:
             if progress is not None:

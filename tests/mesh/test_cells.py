@@ -67,9 +67,11 @@ def test_cube_edges_and_corners_stay_sharp():
 
 
 def test_thin_tube_stays_manifold():
-    # a tube thinner than a cell along a face diagonal: pieces meet along two arcs of one face
+    # a tube thinner than a cell along a face diagonal: pieces meet along two arcs of one face. At resolution
+    # 10 it runs between the corners (an empty mesh); refine finds it and meshes finer until the corners see it
     text = "(x - y)^2/2 + (z - 0.05)^2 = 0.02^2"
-    m = mesh(text, bounds=((-1, 1), (-1, 1), (-0.45, 0.55)), resolution=10)
+    m = mesh(text, bounds=((-1, 1), (-1, 1), (-0.45, 0.55)), resolution=10, refine=True)
+    assert m.stats["tried"][0][1] > 0 and len(m.faces) > 0
     tm = trimesh.Trimesh(m.vertices, m.faces, process=False)
     edges = np.sort(tm.edges, axis=1)
     _, counts = np.unique(edges, axis=0, return_counts=True)
@@ -112,3 +114,36 @@ def test_a_shell_thinner_than_a_cell_stays_closed_where_it_is_seen():
     assert tm.is_watertight and tm.is_winding_consistent
     r = np.linalg.norm(m.vertices, axis=1)
     assert np.abs(r**2 - 1).max() < 0.01 + 1e-9  # every vertex on (or between) the shell's two spheres
+
+
+def test_the_packet_kernel_makes_the_point_kernels_mesh():
+    """Blocks evaluate F in batches through its vectorised packet kernel or point by point: the same mesh,
+    vertices within rounding (vecmath is within an ulp of libm), also with the cap and across blocks."""
+    text = "sin(3x) sin(3y) sin(3z) = -0.1"
+    for kwargs in (dict(block=8), dict(cap=True)):
+        point = mesh(text, bounds=(-1, 1), resolution=16, packet=False, **kwargs)
+        packet = mesh(text, bounds=(-1, 1), resolution=16, packet=True, **kwargs)
+        assert packet.stats["packet"] and not point.stats["packet"]
+        assert len(point.faces) == len(packet.faces) and len(point.vertices) == len(packet.vertices)
+        np.testing.assert_allclose(np.sort(packet.vertices, axis=0), np.sort(point.vertices, axis=0), atol=1e-12)
+        tm = trimesh.Trimesh(packet.vertices, packet.faces, process=False)
+        assert tm.is_winding_consistent and (tm.is_watertight or not kwargs.get("cap"))
+
+
+def test_refine_finds_a_shell_the_corners_miss_and_meshes_it_whole():
+    """A shell thinner than a cell: the corners see parts of it; fsurf.mesh.unseen proves the rest is there,
+    and `refine` meshes finer until no cell hides surface: the whole shell, closed (area 4π (1.1 + 0.9))."""
+    text, bounds = "abs(x^2 + y^2 + z^2 - 1) = 0.1", (-1.5, 1.5)
+    coarse = mesh(text, bounds=bounds, resolution=8, packet=False)
+    refined = mesh(text, bounds=bounds, resolution=8, packet=False, refine=True)
+    tried = refined.stats["tried"]
+    assert tried[0] == [8, tried[0][1]] and tried[0][1] > 0 and tried[-1][1] == 0
+    assert refined.stats["resolution"] == tried[-1][0] > 8
+    tm = trimesh.Trimesh(refined.vertices, refined.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent
+    whole = 8 * np.pi
+    assert abs(tm.area - whole) < 0.02 * whole
+    assert trimesh.Trimesh(coarse.vertices, coarse.faces, process=False).area < 0.9 * whole
+    # where the corners show all of the surface, no cell is reported
+    sphere = mesh(SPHERE, bounds=(-1.5, 1.5), resolution=12, packet=False, refine=True)
+    assert sphere.stats["tried"] == [[12, 0]]
