@@ -72,6 +72,13 @@ class Mesh:
         """Write the mesh; the format follows the extension (.stl .ply .obj .glb .off), written whole or not at all."""
         path = Path(path)
         ext = check_format(path)
+        if len(self.faces) == 0:
+            at = self.stats.get("resolution")
+            raise FsurfError(
+                f"nothing to write to {path.name}: no surface was found inside the bounds"
+                + (f" at resolution {at}" if at else "")
+                + " (a wall thinner than a cell hides between its corners: try --refine or a higher --resolution)"
+            )
         data = self.trimesh().export(file_type=ext[1:])
         atomic_write(path, data.encode() if isinstance(data, str) else data)
 
@@ -316,6 +323,7 @@ def mesh(
     the same crack-free lattice); the stats say the resolution used and the unseen cells left.
     """
     out = _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, refine)
+    out.stats.setdefault("resolution", int(resolution))
     if not refine:
         return out
     # mesh finer while cells hold surface their corners do not show; the stats list each try

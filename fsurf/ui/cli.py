@@ -7,7 +7,7 @@
     fsurf run scene.fsurf [-o out.png] [--stats] [--workers N] [--scheduler ADDR]
     fsurf animate scene.fsurf -o out/frame_%04d.png [--frames N] [--workers N] [--scheduler ADDR]
                   [--preview out.gif|out.mp4|none] [--sheet sheet.png|none] [--force] [--stats]
-    fsurf mesh "EQUATION" -o out.stl|.ply|.obj|.glb|.off [--bounds -1:1] [--resolution 128] [--cap]
+    fsurf mesh "EQUATION" -o out.stl|.ply|.obj|.glb|.off [--bounds -1:1] [--resolution 128] [--cap] [--refine]
                [--set tol=1e-9] [--stats] [--workers N] [--scheduler tcp://HOST:PORT]
     fsurf sample "EXPRESSION" --grid 32 [--bounds -1:1] [--periodic] -o data.npz
     fsurf sample model.stl --grid 64 [--bounds -1:1] [--unsigned] -o field.npz
@@ -249,6 +249,15 @@ def _parser() -> argparse.ArgumentParser:
         "--cap",
         action="store_true",
         help=_help("close the surface on the box's faces: a printable solid", "off: open where the box cuts it"),
+    )
+    mesh.add_argument(
+        "--refine",
+        action="store_true",
+        help=_help(
+            "where interval bounds find surface the cells' corners miss (a wall thinner than a cell), mesh again "
+            "at twice the resolution, up to 8 times",
+            "off",
+        ),
     )
     mesh.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help=_help("tol=... (world units)", "1e-9 S")
@@ -546,7 +555,7 @@ def _mesh(args) -> int:
             parse(statement, scene_from_text(args.equation).env, source=option)  # its errors name the option
             lines.append(statement)
     dispatch = dict(workers=args.workers or 1, scheduler=args.scheduler, progress=ProgressBar("blocks"))
-    made = mesh("\n".join(lines), resolution=resolution, cap=args.cap, **dispatch)
+    made = mesh("\n".join(lines), resolution=resolution, cap=args.cap, refine=args.refine, **dispatch)
     made.save(args.output)
     s = made.stats
     print(f"wrote {args.output}: {s['triangles']:,} triangles, {len(made.vertices):,} vertices")
@@ -558,6 +567,9 @@ def _mesh(args) -> int:
             f"time: compile {s['compile_s']:.3f} s, blocks {s['blocks_s']:.3f} s, assemble {s['assemble_s']:.3f} s, "
             f"total {s['total_s']:.3f} s"
         )
+        if "tried" in s:
+            steps = ", ".join(f"{n} ({unseen:,} cells hiding surface)" for n, unseen in s["tried"])
+            print(f"refine: resolutions {steps}")
     return 0
 
 

@@ -124,6 +124,20 @@ def test_cli_mesh_and_script_statement(tmp_path):
     assert len(small.faces) < len(large.faces)  # resolution 12, then the default 128
 
 
+def test_cli_refine_meshes_a_shell_thinner_than_a_cell_whole(tmp_path):
+    shell = ("mesh", "abs(x^2 + y^2 + z^2 - 1) = 0.1", "--bounds", "-1.5:1.5", "--resolution", "8")
+    done = _cli(*shell, "-o", "coarse.ply", cwd=tmp_path)  # every corner of a 0.375 cell misses the 0.2 shell
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "no surface was found inside the bounds at resolution 8" in done.stderr and "--refine" in done.stderr
+    assert not (tmp_path / "coarse.ply").exists()
+    done = _cli(*shell, "-o", "refined.ply", "--refine", "--stats", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "refine: resolutions 8 (" in done.stdout
+    refined = trimesh.load(tmp_path / "refined.ply", process=False)
+    whole = 8 * np.pi  # 4π (1.1 + 0.9): both sheets
+    assert refined.is_watertight and abs(refined.area - whole) < 0.02 * whole
+
+
 def test_repl_mesh_command_and_statement(tmp_path, monkeypatch):
     import io
 
