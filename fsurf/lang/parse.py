@@ -6,6 +6,12 @@ sympy's string evaluators. Every mistake becomes one `FsurfError` sentence
 with the line and column of the fault, so the CLI and the REPL can show it
 with a caret.
 
+Plain polynomial text (numbers, x, y, z, parameters, + - * / ^ and
+juxtaposition: what a pasted 10,000-term polynomial is made of) is read by
+fsurf.lang.plain's scanner instead, which builds the same Equation several
+times faster and leaves everything else, every error included, to the
+grammar.
+
 Definitions are kept in an immutable `Env`: `parse` returns a new one, and a
 REPL that hits an error simply keeps the old.
 """
@@ -18,7 +24,6 @@ import functools
 import io
 import os
 import re
-from fractions import Fraction
 from pathlib import Path
 
 import sympy
@@ -26,13 +31,14 @@ from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, Unexp
 from lark import __version__ as lark_version
 from lark.lark import PostLex
 from lark.visitors import Interpreter
-from sympy.core.add import _addsort
-from sympy.core.mul import _mulsort
 
 from fsurf.atomic import atomic_write
 from fsurf.camera import fov_problem
 from fsurf.errors import FsurfError
 from fsurf.jitcache import cache_file
+from fsurf.lang import plain
+from fsurf.lang.canonical import AXIS, monomial, polynomial_sum
+from fsurf.lang.plain import fraction
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Mesh, Save, Setting, Sweep
 from fsurf.lang.words import (
     CAMERA_SWEEPS,
@@ -109,7 +115,6 @@ _USAGE = {
     "animate": "animate a from 0 to 1, theta from 0 to 360 ease, frames 120",
 }
 _KEYWORD_TYPES = {k.upper() for k in _USAGE} - {"LOOKAT"}  # the grammar's terminal names
-_MAX_EXPONENT = 400  # decimal exponents beyond this are not worth computing exactly
 _MAX_POWER = 4096  # largest exact number ** number
 
 
@@ -120,6 +125,9 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
     the definitions made in `text`, each seeing only those before it.
     """
     env = Env() if env is None else env
+    fast = _plain_equation(text, env)
+    if fast is not None:
+        return [fast], env
     try:
         tree = _parser().parse(text)
     except UnexpectedInput as err:
@@ -128,6 +136,23 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
     builder = _Builder(text, env, source)
     statements = [builder.visit(statement) for statement in tree.children]
     return statements, builder.env
+
+
+def _plain_equation(text: str, env: Env) -> Equation | None:
+    """The Equation of plain polynomial text, read without the grammar (fsurf.lang.plain); None for anything else.
+
+    What the builder would refuse as too large is left to the grammar too, so
+    that its message and position are the grammar's.
+    """
+    found = plain.equation(text, env)
+    if found is None:
+        return None
+    equation, size = found
+    if size is None:
+        size, depth = _measure(equation.expr, {})
+        if depth > MAX_DEPTH:
+            return None
+    return equation if size <= MAX_SIZE else None
 
 
 def fourier_files(text: str, source: str = "<input>") -> list[tuple[str, int, int]]:
@@ -155,81 +180,6 @@ MAX_NESTING = 100  # calls, powers, signs and brackets inside one another: deepe
 MAX_DEPTH = MAX_NESTING + 10  # sympy levels, which definitions can stack up: sympy.diff recurses about 7 frames a level
 MAX_SIZE = 200_000  # sympy nodes, written out as a tree: what definitions that reuse an argument can grow to
 _NESTING = frozenset({"sum", "product", "neg", "plus", "pow", "call", "fourier", "group"})  # the tree nodes that nest
-
-
-_AXIS = {c: i for i, c in enumerate(COORDINATES)}
-_SHAPES: dict[tuple[int, int, int], tuple] = {}  # x^i y^j z^k → its powers, in the order sympy sorts a Mul's args
-_MONOMIALS: dict[sympy.Expr, tuple] = {}  # x^i y^j z^k as a sympy expression → its powers (those _SHAPES made)
-
-
-def _monomial(factors: list) -> sympy.Expr | None:
-    """sympy.Mul(*factors) built directly when the factors are numbers and powers of x, y, z; else None.
-
-    The term of a pasted polynomial (3*x^2*y^4*z) is this, and sympy's
-    general Mul spends most of a long polynomial's parse time finding out so.
-    The result is the same canonical Mul (tests/lang/test_parse.py checks it).
-    """
-    p, q = 1, 1  # the coefficient p/q
-    exponents = [0, 0, 0]
-    for factor in factors:
-        if factor.is_Rational:
-            p, q = p * factor.p, q * factor.q
-        elif factor in _AXIS:
-            exponents[_AXIS[factor]] += 1
-        elif factor.is_Pow and factor.base in _AXIS and factor.exp.is_Integer and factor.exp.p > 0:
-            exponents[_AXIS[factor.base]] += int(factor.exp.p)
-        else:
-            return None
-    coefficient = sympy.Integer(p) if q == 1 else sympy.Rational(p, q)
-    if p == 0 or not any(exponents):
-        return coefficient
-    shape = tuple(exponents)
-    parts = _SHAPES.get(shape)
-    if parts is None:
-        parts = [c if n == 1 else sympy.Pow(c, n) for c, n in zip(COORDINATES, shape, strict=True) if n]
-        _mulsort(parts)
-        parts = tuple(parts)
-        if len(_SHAPES) < 100_000:
-            _SHAPES[shape] = parts
-            _MONOMIALS[parts[0] if len(parts) == 1 else sympy.Mul._from_args(parts)] = parts
-    if coefficient == 1:
-        return parts[0] if len(parts) == 1 else sympy.Mul._from_args(parts)
-    return sympy.Mul._from_args((coefficient, *parts))
-
-
-def _polynomial_sum(terms: list) -> sympy.Expr:
-    """sympy.Add(*terms), with like terms combined here when every term is a number times x^i y^j z^k.
-
-    A pasted polynomial is such a sum; sympy's general Add spends most of its
-    time on what that case does not need. The result is the same canonical
-    Add (tests/lang/test_parse.py checks it); any other sum goes to sympy.
-    """
-    combined: dict = {}  # x^i y^j z^k (1 for the constant) → its coefficient, as (p, q)
-    for term in terms:
-        if term.is_Rational:
-            coefficient, rest = term, sympy.S.One
-        else:
-            coefficient, rest = term.as_coeff_Mul()
-            if rest not in _MONOMIALS or not coefficient.is_Rational:
-                return sympy.Add(*terms)
-        p, q = combined.get(rest, (0, 1))
-        combined[rest] = (p * coefficient.q + coefficient.p * q, q * coefficient.q)
-    constant = sympy.S.Zero
-    out = []
-    for rest, (p, q) in combined.items():
-        coefficient = sympy.Rational(p, q)
-        if rest is sympy.S.One:
-            constant = coefficient
-        elif coefficient == 1:
-            out.append(rest)
-        elif coefficient != 0:
-            out.append(sympy.Mul._from_args((coefficient, *_MONOMIALS[rest])))
-    _addsort(out)
-    if constant != 0:
-        out.insert(0, constant)
-    if len(out) < 2:
-        return out[0] if out else sympy.S.Zero
-    return sympy.Add._from_args(out)
 
 
 def _measure(expr: sympy.Basic, known: dict) -> tuple[int, int]:
@@ -525,20 +475,6 @@ def _did_you_mean(word: str, candidates) -> str:
     return f" — did you mean '{close[0]}'?" if close else ""
 
 
-_PLAIN_NUMBER = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?")
-
-
-def _fraction(text: str) -> Fraction | None:
-    """The exact value of a decimal literal, or None if malformed or out of range."""
-    match = _PLAIN_NUMBER.fullmatch(text)
-    if not match or (match[3] and abs(int(match[3][1:])) > _MAX_EXPONENT):
-        return None
-    try:
-        return Fraction(text)
-    except ValueError:  # more digits than Python converts
-        return None
-
-
 def _hex_colour(text: str) -> tuple[float, float, float] | None:
     digits = text[1:] if text.startswith("#") else ""
     if len(digits) == 3:
@@ -606,8 +542,8 @@ class _Builder(Interpreter):
         sides = self.visit_children(tree)
         if len(sides) == 1:
             expr = sides[0]
-        else:  # lhs - rhs, term by term: a long polynomial stays on _polynomial_sum's fast path
-            expr = _polynomial_sum([*sympy.Add.make_args(sides[0]), *(-t for t in sympy.Add.make_args(sides[1]))])
+        else:  # lhs - rhs, term by term: a long polynomial stays on polynomial_sum's fast path
+            expr = polynomial_sum([*sympy.Add.make_args(sides[0]), *(-t for t in sympy.Add.make_args(sides[1]))])
         self._check_finite(expr, tree)
         if not expr.free_symbols & set(COORDINATES):
             raise self.fail("the equation has no x, y or z, so it defines no surface", tree)
@@ -664,7 +600,7 @@ class _Builder(Interpreter):
 
     def size(self, tree):
         value = tree.children[1]
-        parts = [_fraction(p) for p in re.split(r"[ \t]*[xX][ \t]*", str(value))]
+        parts = [fraction(p) for p in re.split(r"[ \t]*[xX][ \t]*", str(value))]
         if not all(p is not None and p.denominator == 1 and 1 <= p <= 32768 for p in parts):
             raise self.fail(f"image size must be whole numbers from 1 to 32768, got {value}", value)
         width, height = (parts * 2)[:2] if len(parts) == 1 else parts
@@ -864,7 +800,7 @@ class _Builder(Interpreter):
         text = str(token)
         if text.isdigit() and len(text) < 100:  # the common case, fast: a long polynomial is mostly these
             return sympy.Integer(int(text))
-        value = _fraction(text)
+        value = fraction(text)
         if value is None:
             raise self.fail(f"the number {token} is out of range", token)
         return sympy.Rational(value.numerator, value.denominator)
@@ -881,7 +817,7 @@ class _Builder(Interpreter):
             else:
                 term = self.visit(child)
                 terms.append(-term if sign < 0 else term)
-        return _polynomial_sum(terms)
+        return polynomial_sum(terms)
 
     def product(self, tree):
         """a * b / c d ...: one sympy.Mul of all the factors, a divisor as its power -1."""
@@ -893,7 +829,7 @@ class _Builder(Interpreter):
                 factor = self.visit(child)
                 factors.append(sympy.Pow(factor, -1) if divide else factor)
                 divide = False
-        return _monomial(factors) or sympy.Mul(*factors)
+        return monomial(factors) or sympy.Mul(*factors)
 
     def neg(self, tree):
         return -self.visit(tree.children[-1])
@@ -920,7 +856,7 @@ class _Builder(Interpreter):
                 tree,
             )
         value = sympy.Pow(base, exponent)
-        if not (base in _AXIS and exponent.is_Integer):  # x^2, the common case, is real
+        if not (base in AXIS and exponent.is_Integer):  # x^2, the common case, is real
             self._check_real(value, tree, base, exponent)
         self._powers[base, exponent] = value
         return value

@@ -35,7 +35,7 @@ def test_the_tables_are_written_once_and_read_back(fresh, monkeypatch):
 
 
 def test_a_damaged_file_is_rebuilt(fresh):
-    parse.parse("x = 1")
+    parse.parse("sin(x) = 1")  # a call: the grammar reads it (plain polynomials skip it)
     (written,) = cached_files(fresh)
     written.write_bytes(b"not a pickle")
     parse._parser.cache_clear()
@@ -49,6 +49,6 @@ def test_an_unwritable_cache_folder_only_costs_the_build(tmp_path, monkeypatch):
     monkeypatch.setenv("FSURF_CACHE_DIR", str(blocked))
     parse._parser.cache_clear()
     try:
-        assert parse.parse("x = 1")[0][0].text == "x = 1"
+        assert parse.parse("sin(x) = y")[0][0].text == "sin(x) = y"  # the grammar, built here
     finally:
         parse._parser.cache_clear()

@@ -14,7 +14,7 @@ import pytest
 import sympy
 
 from fsurf.errors import FsurfError
-from fsurf.lang import parse as parsing
+from fsurf.lang import canonical
 from fsurf.lang.parse import MAX_DEPTH, MAX_NESTING, parse
 from fsurf.symbols import COORDINATES, X, Y, Z
 
@@ -103,9 +103,9 @@ def test_monomials_are_the_canonical_mul():
     pool += [sympy.Integer(n) for n in (-2, -1, 0, 1, 3)] + [sympy.Rational(1, 2), sympy.Rational(-4, 6)]
     for _ in range(2000):
         factors = [rng.choice(pool) for _ in range(rng.randint(1, 6))]
-        fast, slow = parsing._monomial(factors), sympy.Mul(*factors)
+        fast, slow = canonical.monomial(factors), sympy.Mul(*factors)
         assert fast == slow and fast.args == slow.args and type(fast) is type(slow) and hash(fast) == hash(slow)
-    assert parsing._monomial([X, sympy.sin(Y)]) is None
+    assert canonical.monomial([X, sympy.sin(Y)]) is None
 
 
 def test_polynomial_sums_are_the_canonical_add():
@@ -113,10 +113,10 @@ def test_polynomial_sums_are_the_canonical_add():
     pool = [*COORDINATES, *(c**k for c in COORDINATES for k in (2, 3))]
     pool += [sympy.Integer(n) for n in (-2, -1, 0, 1, 3)] + [sympy.Rational(1, 2)]
     for _ in range(1000):
-        terms = [parsing._monomial([rng.choice(pool) for _ in range(3)]) for _ in range(rng.randint(1, 8))]
+        terms = [canonical.monomial([rng.choice(pool) for _ in range(3)]) for _ in range(rng.randint(1, 8))]
         if rng.random() < 0.2:
             terms.append(sympy.sin(X))  # not a polynomial: sympy's Add does it
-        fast, slow = parsing._polynomial_sum(terms), sympy.Add(*terms)
+        fast, slow = canonical.polynomial_sum(terms), sympy.Add(*terms)
         assert fast == slow and fast.args == slow.args and type(fast) is type(slow) and hash(fast) == hash(slow)
 
 
