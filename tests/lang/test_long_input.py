@@ -14,8 +14,9 @@ import pytest
 import sympy
 
 from fsurf.errors import FsurfError
-from fsurf.lang import canonical
+from fsurf.lang import canonical, plain
 from fsurf.lang.parse import MAX_DEPTH, MAX_NESTING, parse
+from fsurf.lang.statements import Env
 from fsurf.symbols import COORDINATES, X, Y, Z
 
 
@@ -54,9 +55,10 @@ def expected(text: str) -> dict:
     return {k: v for k, v in total.items() if v}
 
 
+@pytest.mark.parametrize("prefix", ["", "sin(0) + "])
 @pytest.mark.parametrize("terms", [1, 2, 250, 2000])
-def test_a_long_polynomial_parses_to_the_same_expression(terms):
-    text = polynomial(terms)
+def test_a_long_polynomial_parses_to_the_same_expression(terms, prefix):
+    text = prefix + polynomial(terms)
     (equation,), _ = parse(text)
     assert sympy.Poly(equation.expr, *COORDINATES).as_dict() == expected(text)
 
@@ -69,12 +71,13 @@ def test_the_issue_sums_parse():
     assert equation.expr == 80200 - X
 
 
-def test_parsing_is_linear_in_the_length():
+@pytest.mark.parametrize("prefix", ["", "sin(0) + "])  # the scanner, and the grammar (a call is not plain text)
+def test_parsing_is_linear_in_the_length(prefix):
     """Twenty times the terms take about twenty times as long (quadratic would be four hundred)."""
-    parse("x = 1")  # the parser is built once per process
+    parse("sin(x) = 1")  # the parser is built once per process
 
     def seconds(n):
-        text = polynomial(n)
+        text = prefix + polynomial(n)
         best = float("inf")
         for _ in range(3):
             start = time.process_time()
@@ -87,12 +90,12 @@ def test_parsing_is_linear_in_the_length():
 
 
 def test_ten_thousand_terms_parse_in_seconds():
-    """The issue's target is under a second on an idle machine; the shared test machine gets a margin."""
+    """The issue's target is under a second (0.13 s of CPU here under load); the shared test machine gets a margin."""
     text = polynomial(10_000)
-    parse("x = 1")
+    assert plain.equation(text, Env()) is not None  # fsurf.lang.plain's scanner reads it, not the grammar
     start = time.process_time()
     (equation,), _ = parse(text)
-    assert time.process_time() - start < 10
+    assert time.process_time() - start < 3
     assert len(equation.expr.args) > 400  # degree 12: at most 455 distinct monomials
 
 
