@@ -58,8 +58,8 @@ def expected(text: str) -> dict:
 @pytest.mark.parametrize("prefix", ["", "sin(0) + "])
 @pytest.mark.parametrize("terms", [1, 2, 250, 2000])
 def test_a_long_polynomial_parses_to_the_same_expression(terms, prefix):
-    text = prefix + polynomial(terms)
-    (equation,), _ = parse(text)
+    text = polynomial(terms)
+    (equation,), _ = parse(prefix + text)
     assert sympy.Poly(equation.expr, *COORDINATES).as_dict() == expected(text)
 
 
