@@ -356,8 +356,15 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
 if __name__ == "__main__":
     from bench import report
 
-    parts = sys.argv[1:] or ["terms", "images", "fourier"]
     chosen = {"terms": terms_tables, "images": image_table, "fourier": fourier_table}
+    parts = sys.argv[1:] or list(chosen)
+    unknown = [p for p in parts if p not in chosen]
+    if unknown:
+        wanted = "-h" in parts or "--help" in parts
+        print(f"usage: python -m bench.inputs [{' | '.join(chosen)}] ...  (default: all three)", file=sys.stderr)
+        if not wanted:
+            print(f"unknown part {unknown[0]!r}", file=sys.stderr)
+        sys.exit(0 if wanted else 2)
     for name in parts:
         made = chosen[name](False, print)
         for table in made if isinstance(made, list) else [made]:
