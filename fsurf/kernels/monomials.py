@@ -184,7 +184,39 @@ def _istep(v, g):
 
 
 @_jit
+def _tops(q, off):
+    """The largest exponent of x, of y and of z in the table at q[off:]."""
+    pos = off + 1
+    ti = tj = tk = 0
+    for _ in range(int(q[off])):
+        ti = max(ti, int(q[pos]))
+        groups = int(q[pos + 1])
+        pos += 2
+        for _ in range(groups):
+            tj = max(tj, int(q[pos]))
+            count = int(q[pos + 1])
+            pos += 2
+            if count:
+                tk = max(tk, int(q[pos]))  # the first is the largest: exponents descend
+            pos += 2 * count
+    return ti, tj, tk
+
+
+@_jit
+def _isteps(v, top):
+    """steps[g] = (_istep(v, g) as four numbers) for g = 1 … top: each Horner step's powers, computed once."""
+    steps = np.empty((top + 1, 4))
+    for g in range(1, top + 1):
+        power, slope = _istep(v, g)
+        steps[g, 0], steps[g, 1], steps[g, 2], steps[g, 3] = power[0], power[1], slope[0], slope[1]
+    return steps
+
+
+@_jit
 def _ievaluate(q, off, x, y, z):
+    """The Horner steps of `_evaluate` in intervals; each x^g, y^g, z^g (and g v^(g-1)) computed once, not per step."""
+    ti, tj, tk = _tops(q, off)
+    xs, ys, zs = _isteps(x, ti), _isteps(y, tj), _isteps(z, tk)
     zero = (0.0, 0.0)
     pos = off + 1
     f = fx = fy = fz = zero
@@ -203,17 +235,20 @@ def _ievaluate(q, off, x, y, z):
                 k, c = int(q[pos]), q[pos + 1]
                 pos += 2
                 if last_k >= 0:
-                    zg, dz = _istep(z, last_k - k)
+                    g = last_k - k
+                    zg, dz = (zs[g, 0], zs[g, 1]), (zs[g, 2], zs[g, 3])
                     tz = iadd(imul(tz, zg), imul(t, dz))
                     t = imul(t, zg)
                 t = iadd(t, (np.nextafter(c, -np.inf), np.nextafter(c, np.inf)))
                 last_k = k
             if last_k > 0:
-                zg, dz = _istep(z, last_k)
+                g = last_k
+                zg, dz = (zs[g, 0], zs[g, 1]), (zs[g, 2], zs[g, 3])
                 tz = iadd(imul(tz, zg), imul(t, dz))
                 t = imul(t, zg)
             if last_j >= 0:
-                yg, dy = _istep(y, last_j - j)
+                g = last_j - j
+                yg, dy = (ys[g, 0], ys[g, 1]), (ys[g, 2], ys[g, 3])
                 sy = iadd(imul(sy, yg), imul(s, dy))
                 s = imul(s, yg)
                 sz = imul(sz, yg)
@@ -221,12 +256,14 @@ def _ievaluate(q, off, x, y, z):
             sz = iadd(sz, tz)
             last_j = j
         if last_j > 0:
-            yg, dy = _istep(y, last_j)
+            g = last_j
+            yg, dy = (ys[g, 0], ys[g, 1]), (ys[g, 2], ys[g, 3])
             sy = iadd(imul(sy, yg), imul(s, dy))
             s = imul(s, yg)
             sz = imul(sz, yg)
         if last_i >= 0:
-            xg, dx = _istep(x, last_i - i)
+            g = last_i - i
+            xg, dx = (xs[g, 0], xs[g, 1]), (xs[g, 2], xs[g, 3])
             fx = iadd(imul(fx, xg), imul(f, dx))
             f = imul(f, xg)
             fy = imul(fy, xg)
@@ -236,7 +273,8 @@ def _ievaluate(q, off, x, y, z):
         fz = iadd(fz, sz)
         last_i = i
     if last_i > 0:
-        xg, dx = _istep(x, last_i)
+        g = last_i
+        xg, dx = (xs[g, 0], xs[g, 1]), (xs[g, 2], xs[g, 3])
         fx = iadd(imul(fx, xg), imul(f, dx))
         f = imul(f, xg)
         fy = imul(fy, xg)
@@ -251,63 +289,104 @@ def _ievaluate(q, off, x, y, z):
 def along_eval(p, off, bx, by, bz, dx, dy, dz, c):
     """c[e] = the coefficient of s^e in F(b + s D) for the table at p[off:]; returns the sum of |terms|.
 
-    What fsurf.kernels.polynomial generates per equation, read from the
-    table instead: the same products in the same grouping (z^k summed per
-    x^i y^j, times x^i y^j), so the same rounding bound holds
-    (PolynomialSurface.rounding), and a new polynomial compiles nothing.
+    Horner's rule of `_evaluate` with polynomials in s for numbers: x(s) =
+    bx + s dx (likewise y, z), and each step multiplies by one of them. A
+    term's path to c passes through at most 3 roundings a degree (a product
+    and a sum per coefficient of each multiplication, one addition), so the
+    error of every coefficient is within ROUNDING * (3 degree + 6) of the sum
+    of |terms| returned (`along_chain`; tests/kernels/test_monomials.py checks
+    it against exact arithmetic). The generated kernel's bound, which counts
+    every monomial, is hundreds of times wider for a few hundred terms.
     """
     return _along(borrowed(p), off, bx, by, bz, dx, dy, dz, c)
 
 
+def along_chain(degree: int) -> int:
+    """The roundings on any term's way into `along_eval`'s coefficients, for PolynomialSurface.rounding."""
+    return 3 * degree + 6
+
+
 @_jit(inline="always")
-def _ray_powers(b, d, top):
-    """powers[i, k] = the coefficient of s^k in (b + s d)^i, for i ≤ top."""
-    powers = np.zeros((top + 1, top + 1))
-    powers[0, 0] = 1.0
-    for i in range(1, top + 1):
-        for k in range(i + 1):
-            value = b * powers[i - 1, k] if k < i else 0.0
-            if k > 0:
-                value += d * powers[i - 1, k - 1]
-            powers[i, k] = value
-    return powers
+def _times_linear(poly, degree, b, d, times):
+    """poly (of `degree`) times (b + s d)^times, in place; returns the new degree."""
+    for _ in range(times):
+        poly[degree + 1] = d * poly[degree]
+        for e in range(degree, 0, -1):
+            poly[e] = b * poly[e] + d * poly[e - 1]
+        poly[0] = b * poly[0]
+        degree += 1
+    return degree
+
+
+@_jit(inline="always")
+def _pow_int(v, g):
+    out = 1.0
+    for _ in range(g):
+        out *= v
+    return out
 
 
 @_jit
 def _along(q, off, bx, by, bz, dx, dy, dz, c):
     top = c.shape[0] - 1  # the degree: no exponent is above it
-    px, py, pz = _ray_powers(bx, dx, top), _ray_powers(by, dy, top), _ray_powers(bz, dz, top)
-    sizes = np.empty((3, top + 1))  # (|b| + |d|)^i per axis: what each factor's size is measured by
-    for axis, a in enumerate((abs(bx) + abs(dx), abs(by) + abs(dy), abs(bz) + abs(dz))):
-        sizes[axis, 0] = 1.0
-        for i in range(1, top + 1):
-            sizes[axis, i] = sizes[axis, i - 1] * a
-    c[:] = 0.0
-    qz = np.empty(top + 1)  # Σ_k a z(s)^k for one x^i y^j
-    w = np.empty(top + 1)  # x(s)^i y(s)^j
-    size = 0.0
+    ax, ay, az = abs(bx) + abs(dx), abs(by) + abs(dy), abs(bz) + abs(dz)  # what each factor's size is measured by
+    f = np.zeros(top + 2)  # Σ_i x(s)^i S_i(s), by Horner's rule in x
+    s_ = np.zeros(top + 2)  # S_i(s) = Σ_j y(s)^j T_ij(s), by Horner's rule in y
+    t = np.zeros(top + 2)  # T_ij(s) = Σ_k c z(s)^k, by Horner's rule in z
+    df = -1  # their degrees (-1: zero)
+    size = 0.0  # the same sums over |c|, |x|, |y|, |z| bounds: the sum of |terms|
     pos = off + 1
+    last_i = -1
     for _ in range(int(q[off])):
         i, groups = int(q[pos]), int(q[pos + 1])
         pos += 2
+        ds = -1
+        size_s = 0.0
+        last_j = -1
         for _ in range(groups):
             j, count = int(q[pos]), int(q[pos + 1])
             pos += 2
-            deepest = int(q[pos])  # the terms' exponents of z descend
-            qz[: deepest + 1] = 0.0
-            scale = sizes[0, i] * sizes[1, j]
+            dt = -1
+            size_t = 0.0
+            last_k = -1
             for _ in range(count):
                 k, a = int(q[pos]), q[pos + 1]
                 pos += 2
-                for e in range(k + 1):
-                    qz[e] += a * pz[k, e]
-                size += abs(a) * scale * sizes[2, k]
-            for u in range(i + j + 1):
-                s = 0.0
-                for t in range(max(0, u - j), min(i, u) + 1):
-                    s += px[i, t] * py[j, u - t]
-                w[u] = s
-            for u in range(i + j + 1):
-                for v in range(deepest + 1):
-                    c[u + v] += w[u] * qz[v]
+                if last_k >= 0 and dt >= 0:
+                    dt = _times_linear(t, dt, bz, dz, last_k - k)
+                    size_t *= _pow_int(az, last_k - k)
+                if dt < 0:
+                    t[0] = a
+                    dt = 0
+                else:
+                    t[0] += a
+                size_t += abs(a)
+                last_k = k
+            if last_k > 0:
+                dt = _times_linear(t, dt, bz, dz, last_k)
+                size_t *= _pow_int(az, last_k)
+            if last_j >= 0 and ds >= 0:
+                ds = _times_linear(s_, ds, by, dy, last_j - j)
+                size_s *= _pow_int(ay, last_j - j)
+            for e in range(dt + 1):
+                s_[e] = t[e] if e > ds else s_[e] + t[e]
+            ds = max(ds, dt)
+            size_s += size_t
+            last_j = j
+        if last_j > 0:
+            ds = _times_linear(s_, ds, by, dy, last_j)
+            size_s *= _pow_int(ay, last_j)
+        if last_i >= 0 and df >= 0:
+            df = _times_linear(f, df, bx, dx, last_i - i)
+            size *= _pow_int(ax, last_i - i)
+        for e in range(ds + 1):
+            f[e] = s_[e] if e > df else f[e] + s_[e]
+        df = max(df, ds)
+        size += size_s
+        last_i = i
+    if last_i > 0:
+        df = _times_linear(f, df, bx, dx, last_i)
+        size *= _pow_int(ax, last_i)
+    for e in range(top + 1):
+        c[e] = f[e] if e <= df else 0.0
     return size

@@ -51,13 +51,18 @@ class PolynomialSurface:
     along_ray: object  # numba dispatcher with ALONG_SIGNATURE
     source: str  # the generated kernel (readable, like the surface kernel)
     operations: int
+    chain: int = 0  # roundings on any term's way into c, where `along_ray` says (the table's Horner rule); else 0
 
     def rounding(self) -> float:
         """Rounding error of P's coefficients, as a multiple of the sum of |terms| `along_ray` returns.
 
-        Each term is a product of at most degree + 2 rounded factors, and each
-        coefficient a sum of at most (monomials + 1)(degree + 1) terms.
+        Generated: each term is a product of at most degree + 2 rounded
+        factors, and each coefficient a sum of at most (monomials + 1)(degree + 1)
+        terms. The table's Horner rule: `chain` roundings
+        (fsurf.kernels.monomials.along_chain), whatever the number of monomials.
         """
+        if self.chain:
+            return ROUNDING * self.chain
         return ROUNDING * ((self.degree + 2) + (self.monomials + 1) * (self.degree + 1))
 
     def bernstein_matrix(self) -> np.ndarray:
@@ -130,11 +135,13 @@ def compile_table(expr, equation: str = "") -> PolynomialSurface:
 
     terms = surface.numeric_terms(expr)
     degree = max(sum(e) for e, _ in terms)
-    groups = {e[:2]: max(e[2], 0) for e, _ in terms}
-    # per ray: z(s)^k summed per x^i y^j, the products x(s)^i y(s)^j, and their products into c
-    operations = sum(2 * (e[2] + 1) for e, _ in terms) + sum(
-        2 * (i + 1) * (j + 1) + 2 * (i + j + 1) * (k + 1) for (i, j), k in groups.items()
-    )
+    deepest: dict = {}  # x^i y^j → its largest power of z; x^i → its largest power of y
+    for (i, j, k), _ in terms:
+        deepest[i, j] = max(deepest.get((i, j), 0), k)
+        deepest[i] = max(deepest.get(i, 0), j)
+    # per ray: Horner's rule in s-polynomials, each multiplication by x(s), y(s) or z(s) about 3 (degree + 1) operations
+    multiplications = sum(deepest.values()) + max(i for (i, _, _), _ in terms)
+    operations = 3 * (degree + 1) * multiplications + (degree + 1) * (len(terms) + len(deepest))
     source = "\n".join(
         [
             "# fsurf polynomial kernel: generated, do not edit.",
@@ -155,7 +162,7 @@ def compile_table(expr, equation: str = "") -> PolynomialSurface:
         ]
     )
     module = cache.load_generated(source, "poly")
-    return PolynomialSurface(degree, len(terms), module.along_ray, source, operations)
+    return PolynomialSurface(degree, len(terms), module.along_ray, source, operations, monomials.along_chain(degree))
 
 
 def generate_source(

@@ -185,3 +185,33 @@ def test_the_polynomial_solver_still_applies_where_it_did():
         assert plan.surface is not None and plan.reason.startswith("polynomial (degree 6")
         assert ("table" in plan.reason) == (not parameters)
         assert ("along_eval" in plan.surface.source) == (not parameters)
+
+
+def test_the_tables_along_ray_is_within_its_stated_rounding():
+    """Every coefficient along a ray is within solver.rounding() × the returned size of the exact one.
+
+    The exact expansion uses the table's own doubles (coefficients, base point,
+    direction) in rational arithmetic, so only the kernel's rounding is measured;
+    mixed signs and a base point far from the box's centre make it cancel.
+    """
+    from fsurf.kernels import polynomial as poly
+
+    rng = random.Random(11)
+    s = sympy.Symbol("s")
+    for degree, terms in ((12, 300), (8, 60)):
+        expr = sympy.expand(random_polynomial(rng, terms, degree // 3) + 7 * X ** (degree - 1) * Y - 3 * Z**degree)
+        table = poly.compile_table(expr)
+        assert table.degree == degree and table.rounding() < 1e-13
+        p = surface.compile_surface(expr).parameter_array({})
+        for ray in np.random.default_rng(degree).uniform(-2.0, 2.0, (4, 6)):
+            c = np.empty(degree + 1)
+            size = table.along_ray(*ray, p, c)
+            b, d = [sympy.Rational(float(v)) for v in ray[:3]], [sympy.Rational(float(v)) for v in ray[3:]]
+            line = {v: bv + s * dv for v, bv, dv in zip(COORDINATES, b, d, strict=True)}
+            stored = sum(
+                sympy.Rational(float(value)) * X**i * Y**j * Z**k for (i, j, k), value in monomials.terms_of(expr)
+            )
+            want = sympy.Poly(sympy.expand(stored.xreplace(line)), s).all_coeffs()[::-1]
+            want += [0] * (degree + 1 - len(want))
+            error = max(abs(sympy.Rational(float(got)) - w) for got, w in zip(c, want, strict=True))
+            assert error <= table.rounding() * size, (float(error), table.rounding() * size)
