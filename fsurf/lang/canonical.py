@@ -22,7 +22,7 @@ from fsurf.symbols import COORDINATES
 
 AXIS = {c: i for i, c in enumerate(COORDINATES)}
 _SHAPES: dict[tuple[int, int, int], tuple] = {}  # x^i y^j z^k → its powers, in the order sympy sorts a Mul's args
-_POWERS: dict[tuple[int, int], sympy.Expr] = {}  # (axis, n) → x^n
+_POWERS: dict[tuple[int, int], tuple] = {}  # (axis, n) → (x^n, its sort key)
 _SHAPE_KEYS: dict[tuple[int, int, int], tuple] = {}  # x^i y^j z^k → the sort keys of its powers
 _MAX_SHAPES = 100_000
 
@@ -32,6 +32,7 @@ _RANK = {name: i for i, name in enumerate(ordering_of_classes)}
 _UNKNOWN = len(ordering_of_classes) + 1
 _SORTABLE = (sympy.Symbol, sympy.Pow, sympy.Mul, sympy.Rational)  # the classes sort_key knows (Integer is a Rational)
 _KEYS: dict = {}  # symbols and their powers → sort key
+_MUL = _RANK["Mul"]
 
 
 def sort_key(expr: sympy.Basic) -> tuple | None:
@@ -91,21 +92,21 @@ def shape_parts(shape: tuple[int, int, int]) -> tuple:
     parts = _SHAPES.get(shape)
     if parts is None:
         made = [_power(axis, n) for axis, n in enumerate(shape) if n]
-        keys = [sort_key(p) for p in made]
-        order = sorted(range(len(made)), key=keys.__getitem__)
-        parts = tuple(made[i] for i in order)
+        made.sort(key=lambda pair: pair[1])
+        parts = tuple(power for power, _ in made)
         if len(_SHAPES) < _MAX_SHAPES:
             _SHAPES[shape] = parts
-            _SHAPE_KEYS[shape] = tuple(keys[i] for i in order)
+            _SHAPE_KEYS[shape] = tuple(key for _, key in made)
     return parts
 
 
-def _power(axis: int, n: int) -> sympy.Expr:
-    """x^n (y^n, z^n), remembered."""
-    power = _POWERS.get((axis, n))
-    if power is None:
-        power = _POWERS[axis, n] = COORDINATES[axis] if n == 1 else sympy.Pow(COORDINATES[axis], n)
-    return power
+def _power(axis: int, n: int) -> tuple[sympy.Expr, tuple]:
+    """(x^n, its sort key) (likewise y, z), remembered."""
+    known = _POWERS.get((axis, n))
+    if known is None:
+        power = COORDINATES[axis] if n == 1 else sympy.Pow(COORDINATES[axis], n)
+        known = _POWERS[axis, n] = (power, sort_key(power))
+    return known
 
 
 def shape_of(expr: sympy.Expr) -> tuple[int, int, int] | None:
@@ -135,13 +136,16 @@ def term(coefficient: sympy.Rational, shape: tuple[int, int, int]) -> sympy.Expr
     return sympy.Mul._from_args((coefficient, *parts), True)
 
 
-def _term_key(coefficient: sympy.Rational, shape: tuple[int, int, int]) -> tuple:
-    """sort_key(term(coefficient, shape)) for a nonzero coefficient and a nonconstant shape."""
+def _keyed_term(coefficient: sympy.Rational, shape: tuple[int, int, int]) -> tuple[tuple, sympy.Expr]:
+    """(sort_key(term), term(coefficient, shape)) for a nonzero coefficient and a nonconstant shape, at once."""
     parts = shape_parts(shape)
     keys = _SHAPE_KEYS.get(shape) or tuple(sort_key(p) for p in parts)
     if coefficient == 1:
-        return keys[0] if len(keys) == 1 else (_RANK["Mul"], "", len(keys), keys)
-    return (_RANK["Mul"], "", len(keys) + 1, (_number_key(coefficient), *keys))
+        if len(parts) == 1:
+            return keys[0], parts[0]
+        return (_MUL, "", len(keys), keys), sympy.Mul._from_args(parts, True)
+    key = (_MUL, "", len(keys) + 1, (_number_key(coefficient), *keys))
+    return key, sympy.Mul._from_args((coefficient, *parts), True)
 
 
 def monomial(factors: list) -> sympy.Expr | None:
@@ -175,7 +179,7 @@ def polynomial(coefficients: dict) -> sympy.Expr:
         if not any(shape):
             constant = coefficient
         else:
-            keyed.append((_term_key(coefficient, shape), term(coefficient, shape)))
+            keyed.append(_keyed_term(coefficient, shape))
     keyed.sort(key=lambda pair: pair[0])  # distinct terms: the keys never tie
     out = [t for _, t in keyed]
     if constant != 0:
