@@ -11,7 +11,13 @@ once per machine, then loaded from numba's cache, like the fourier evaluator.
 The table nests the monomials for Horner's rule in x, then y, then z, every
 exponent descending: [groups in x, then per group: i, groups in y, then per
 group: j, terms in z, then per term: k, coefficient]. F and its gradient are
-evaluated together, each Horner step carrying the derivative along.
+evaluated together, each Horner step carrying the derivative along; the
+interval evaluator takes each power of x, y, z once per box, not once per
+step. Along a ray (the polynomial solver's coefficients) the same Horner
+steps run on polynomials in s, which keeps the rounding error to a few ulps
+a degree, however many monomials there are: measured against that bound,
+rays of a 300-monomial degree-12 polynomial that fell back to marching
+(8% of a 512² image, most of its time) are all solved.
 """
 
 from __future__ import annotations
