@@ -1,5 +1,8 @@
 """big inputs → what they cost: long polynomials, images too big to hold, fourier() data that large (issue 18).
 
+- Parse: 10 … 10,000 distinct monomials and 10,000 pasted terms, each in
+  new processes: the plain-polynomial scanner (fsurf.lang.plain), and the
+  grammar alone beside it.
 - Terms: a polynomial of n distinct monomials (n = 10 … 10,000, the lowest
   total degree that has n of them), each in a new process with a warm cache:
   parse, kernel generation (sympy → source), compile or load, and the first
@@ -239,6 +242,57 @@ def terms_tables(quick: bool, log) -> list[Table]:
     return [scaling, pasted]
 
 
+PARSE_CHILD = r"""
+import json, sys, time
+from unittest import mock
+from fsurf.lang import parse as parsing
+from fsurf.lang import plain
+from fsurf.lang.statements import Env
+text = sys.stdin.read()
+c, t = time.process_time(), time.perf_counter(); parsing.parse(text)
+out = {"parse_s": time.perf_counter() - t, "parse_cpu_s": time.process_time() - c}
+out["scanner"] = plain.equation(text, Env()) is not None
+with mock.patch.object(parsing, "_plain_equation", lambda text, env: None):  # the grammar alone, as before
+    parsing.parse("sin(x) = 1")
+    c = time.process_time(); parsing.parse(text); out["grammar_cpu_s"] = time.process_time() - c
+print(json.dumps(out))
+"""
+
+
+def parse_table(quick: bool, log, runs: int = 3) -> Table:
+    """Parse time of long polynomials, each in new processes (the median of `runs`): the scanner, and the grammar."""
+    cases = [(f"{n:,} distinct", distinct_polynomial(n)[0]) for n in (QUICK_TERMS if quick else TERMS)]
+    cases.append(("10,000 pasted (445 distinct)", pasted_polynomial(10_000)))
+    rows = []
+    for name, text in cases:
+        done = []
+        for _ in range(1 if quick else runs):
+            run = subprocess.run([sys.executable, "-c", PARSE_CHILD], input=text, capture_output=True, text=True)
+            if run.returncode != 0:
+                raise RuntimeError(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "child failed")
+            done.append(json.loads(run.stdout.strip().splitlines()[-1]))
+        middle = {k: float(np.median([d[k] for d in done])) for k in ("parse_s", "parse_cpu_s", "grammar_cpu_s")}
+        rows.append({"case": name, "chars": len(text), "scanner": "yes" if done[0]["scanner"] else "no", **middle})
+        log(f"  inputs: parse {name} done")
+    return Table(
+        "Long polynomials: parse time",
+        [
+            Column("case", "monomials"),
+            Column("chars", "characters", ","),
+            Column("scanner", "read by the scanner"),
+            Column("parse_s", "parse s", ".3f"),
+            Column("parse_cpu_s", "parse CPU s", ".3f"),
+            Column("grammar_cpu_s", "grammar alone CPU s", ".3f"),
+        ],
+        rows,
+        [
+            "`fsurf.lang.parse.parse` in a new process (the median of three), then in the same process the grammar "
+            "alone (the scanner switched off, the parser already built): what every long polynomial cost before "
+            "fsurf.lang.plain. The goal is under a second for 10,000 terms."
+        ],
+    )
+
+
 # ---- image size --------------------------------------------------------------------------
 
 
@@ -347,7 +401,7 @@ def fourier_table(quick: bool, log) -> Table:
 
 
 def run(quick: bool = False, previous=None, log=print) -> list[Table]:
-    tables = terms_tables(quick, log)
+    tables = [parse_table(quick, log), *terms_tables(quick, log)]
     tables.append(image_table(quick, log))
     tables.append(fourier_table(quick, log))
     return tables
@@ -356,12 +410,12 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
 if __name__ == "__main__":
     from bench import report
 
-    chosen = {"terms": terms_tables, "images": image_table, "fourier": fourier_table}
+    chosen = {"parse": parse_table, "terms": terms_tables, "images": image_table, "fourier": fourier_table}
     parts = sys.argv[1:] or list(chosen)
     unknown = [p for p in parts if p not in chosen]
     if unknown:
         wanted = "-h" in parts or "--help" in parts
-        print(f"usage: python -m bench.inputs [{' | '.join(chosen)}] ...  (default: all three)", file=sys.stderr)
+        print(f"usage: python -m bench.inputs [{' | '.join(chosen)}] ...  (default: all of them)", file=sys.stderr)
         if not wanted:
             print(f"unknown part {unknown[0]!r}", file=sys.stderr)
         sys.exit(0 if wanted else 2)
