@@ -14,8 +14,9 @@ import pytest
 import sympy
 
 from fsurf.errors import FsurfError
-from fsurf.lang import parse as parsing
+from fsurf.lang import canonical, plain
 from fsurf.lang.parse import MAX_DEPTH, MAX_NESTING, parse
+from fsurf.lang.statements import Env
 from fsurf.symbols import COORDINATES, X, Y, Z
 
 
@@ -54,10 +55,11 @@ def expected(text: str) -> dict:
     return {k: v for k, v in total.items() if v}
 
 
+@pytest.mark.parametrize("prefix", ["", "sin(0) + "])
 @pytest.mark.parametrize("terms", [1, 2, 250, 2000])
-def test_a_long_polynomial_parses_to_the_same_expression(terms):
+def test_a_long_polynomial_parses_to_the_same_expression(terms, prefix):
     text = polynomial(terms)
-    (equation,), _ = parse(text)
+    (equation,), _ = parse(prefix + text)
     assert sympy.Poly(equation.expr, *COORDINATES).as_dict() == expected(text)
 
 
@@ -69,12 +71,13 @@ def test_the_issue_sums_parse():
     assert equation.expr == 80200 - X
 
 
-def test_parsing_is_linear_in_the_length():
+@pytest.mark.parametrize("prefix", ["", "sin(0) + "])  # the scanner, and the grammar (a call is not plain text)
+def test_parsing_is_linear_in_the_length(prefix):
     """Twenty times the terms take about twenty times as long (quadratic would be four hundred)."""
-    parse("x = 1")  # the parser is built once per process
+    parse("sin(x) = 1")  # the parser is built once per process
 
     def seconds(n):
-        text = polynomial(n)
+        text = prefix + polynomial(n)
         best = float("inf")
         for _ in range(3):
             start = time.process_time()
@@ -87,12 +90,12 @@ def test_parsing_is_linear_in_the_length():
 
 
 def test_ten_thousand_terms_parse_in_seconds():
-    """The issue's target is under a second on an idle machine; the shared test machine gets a margin."""
+    """The issue's target is under a second (0.13 s of CPU here under load); the shared test machine gets a margin."""
     text = polynomial(10_000)
-    parse("x = 1")
+    assert plain.equation(text, Env()) is not None  # fsurf.lang.plain's scanner reads it, not the grammar
     start = time.process_time()
     (equation,), _ = parse(text)
-    assert time.process_time() - start < 10
+    assert time.process_time() - start < 3
     assert len(equation.expr.args) > 400  # degree 12: at most 455 distinct monomials
 
 
@@ -103,9 +106,9 @@ def test_monomials_are_the_canonical_mul():
     pool += [sympy.Integer(n) for n in (-2, -1, 0, 1, 3)] + [sympy.Rational(1, 2), sympy.Rational(-4, 6)]
     for _ in range(2000):
         factors = [rng.choice(pool) for _ in range(rng.randint(1, 6))]
-        fast, slow = parsing._monomial(factors), sympy.Mul(*factors)
+        fast, slow = canonical.monomial(factors), sympy.Mul(*factors)
         assert fast == slow and fast.args == slow.args and type(fast) is type(slow) and hash(fast) == hash(slow)
-    assert parsing._monomial([X, sympy.sin(Y)]) is None
+    assert canonical.monomial([X, sympy.sin(Y)]) is None
 
 
 def test_polynomial_sums_are_the_canonical_add():
@@ -113,10 +116,10 @@ def test_polynomial_sums_are_the_canonical_add():
     pool = [*COORDINATES, *(c**k for c in COORDINATES for k in (2, 3))]
     pool += [sympy.Integer(n) for n in (-2, -1, 0, 1, 3)] + [sympy.Rational(1, 2)]
     for _ in range(1000):
-        terms = [parsing._monomial([rng.choice(pool) for _ in range(3)]) for _ in range(rng.randint(1, 8))]
+        terms = [canonical.monomial([rng.choice(pool) for _ in range(3)]) for _ in range(rng.randint(1, 8))]
         if rng.random() < 0.2:
             terms.append(sympy.sin(X))  # not a polynomial: sympy's Add does it
-        fast, slow = parsing._polynomial_sum(terms), sympy.Add(*terms)
+        fast, slow = canonical.polynomial_sum(terms), sympy.Add(*terms)
         assert fast == slow and fast.args == slow.args and type(fast) is type(slow) and hash(fast) == hash(slow)
 
 
