@@ -40,6 +40,9 @@ from fsurf.version import __version__
 FORMAT = 1  # of the records: a new format never reads an old record
 # what gives a text its meaning: fsurf's parser, its words, the statements and the symbols they are built of
 MEANING_SOURCES = ("lang/parse.py", "lang/words.py", "lang/statements.py", "lang/meaning.py", "symbols.py")
+# plain polynomial text longer than this skips the cache: fsurf.lang.plain reads it without lark
+# (10,000 terms: 0.3 s), where lark's tree alone, needed for a key, takes seconds
+LONG_PLAIN = 4000
 _STATEMENTS = frozenset({"equation", "definition", "save", "mesh", "animate"})  # the tree's others are settings
 
 
@@ -51,6 +54,11 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
     that fails is never recorded).
     """
     env = Env() if env is None else env
+    if len(text) > LONG_PLAIN:
+        from fsurf.lang import plain  # (sympy: it builds the equation)
+
+        if plain.equation(text, env) is not None:
+            return _full(text, env, source)  # a long plain polynomial: its scanner beats lark's tree (no plan)
     start = env_key(env)
     try:
         tree = _parser().parse(text)

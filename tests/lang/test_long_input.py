@@ -168,3 +168,21 @@ def test_definitions_that_double_are_refused_not_walked():
     text = "g0 := x; " + "".join(f"g{i + 1} := g{i}^2 + g{i}; " for i in range(60)) + "g60 = y"
     with pytest.raises(FsurfError):
         parse(text)
+
+
+def test_a_long_plain_polynomial_reaches_a_scene_without_lark(monkeypatch, tmp_path):
+    """Scenes read text through the meaning cache, which keys a text by lark's tree: seconds for 10,000
+    terms. A long plain polynomial goes to fsurf.lang.plain instead, with the same equation."""
+    from fsurf.lang import grammar, meaning
+    from fsurf.scene import scene_from_text
+
+    monkeypatch.setenv("FSURF_CACHE_DIR", str(tmp_path))
+    text = polynomial(10_000)
+    expected = parse(text)[0][0].expr
+
+    def no_lark():
+        raise AssertionError("lark's parser was asked for a plain polynomial")
+
+    monkeypatch.setattr(meaning, "_parser", no_lark)
+    monkeypatch.setattr(grammar, "_parser", no_lark)
+    assert scene_from_text(text).equation.expr == expected
