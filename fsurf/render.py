@@ -499,6 +499,8 @@ def _planned(scene: Scene, key: str):
             return None
         entries = []
         for module, name in chosen["entries"]:
+            if not str(module).startswith("fsurf."):
+                return None  # entry points live in fsurf's own modules: a plan naming another is not fsurf's
             importlib.import_module(module)
             entries.append(ENTRIES[name])
         reason = str(chosen["reason"])

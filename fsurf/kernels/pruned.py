@@ -284,26 +284,10 @@ def spick_abs(k, sa):
 
 @functools.cache
 def _unary() -> dict:
-    """sympy's one-argument functions → their interval functions."""
-    import sympy
+    """sympy's one-argument functions with a derivative rule here → their interval functions (interval's table)."""
+    from fsurf.kernels.interval import FUNCTIONS
 
-    from fsurf.symbols import Cbrt
-
-    return {
-        sympy.tan: "itan",
-        sympy.asin: "iasin",
-        sympy.acos: "iacos",
-        sympy.atan: "iatan",
-        sympy.sinh: "isinh",
-        sympy.cosh: "icosh",
-        sympy.tanh: "itanh",
-        sympy.asinh: "iasinh",
-        sympy.acosh: "iacosh",
-        sympy.atanh: "iatanh",
-        sympy.exp: "iexp",
-        sympy.log: "ilog",
-        Cbrt: "icbrt",
-    }
+    return {function: name for function, name in FUNCTIONS.items() if name in _DERIVATIVE}
 
 
 # d f(u) = f'(u) du: f' from u's interval `a` and f's value `v` (both names in the generated code)
