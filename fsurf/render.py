@@ -483,8 +483,10 @@ def _planned(scene: Scene, key: str):
         if tuple(facts["parameters"]) != tuple(scene.equation.parameters):
             return None
         if robust is not None:
-            if scene.switch("skip_empty") and scene.width * scene.height >= int(robust["skip_min_rays"]):
-                return None
+            from fsurf.march import skip
+
+            if scene.switch("skip_empty") and skip.pays_off(None, scene.width * scene.height):
+                return None  # the pre-pass would run now (a planned F has no fourier() terms)
             if robust["packets_may_pay"]:
                 from fsurf.march import packets
 
@@ -530,9 +532,9 @@ def _write_plan(key: str, scene: Scene, expr, kernel, marcher) -> str:
     }
     robust = None
     if scene.method == "robust" and marcher.polynomial is None:
-        from fsurf.march import packets, skip
+        from fsurf.march import packets
 
-        robust = {"skip_min_rays": skip.MIN_RAYS, "packets_may_pay": bool(packets.may_pay(expr))}
+        robust = {"packets_may_pay": bool(packets.may_pay(expr))}
     plans.write(key, {"kernel": facts, "marcher": chosen, "robust": robust})
     return "written"
 

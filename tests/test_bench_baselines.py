@@ -22,3 +22,12 @@ def test_its_cache_folder_follows_its_source_and_fsurf_s(monkeypatch):
 def test_numba_caches_the_marcher_in_that_folder():
     cache_path = Path(bisection.ENTRY.dispatcher._cache._cache_path)  # numba's folder for it (nothing compiled)
     assert bisection.cache_folder() in (cache_path, *cache_path.parents)
+
+
+def test_fsurf_warmup_leaves_it_out():
+    """`fsurf warmup` (and a cluster's) compiles fsurf's entry points, not a benchmark's made in the same process."""
+    from fsurf.app import warmup
+
+    assert bisection.ENTRY.name in jitcache.ENTRIES
+    names = {entry.name for entry in warmup.entries()}
+    assert bisection.ENTRY.name not in names and "certified marcher" in names

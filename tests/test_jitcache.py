@@ -82,3 +82,49 @@ def test_every_module_with_compiled_code_is_in_the_cache_key():
             compiling.add(path.relative_to(package).as_posix())
     assert compiling - set(jitcache.COMPILED_MODULES) == set()
     assert all((package / name).exists() for name in jitcache.COMPILED_MODULES)
+
+
+def test_a_process_waits_for_another_compiling_the_same_entry_then_loads_it(tmp_path, monkeypatch):
+    """This process holds the entry's compile lock (as a process compiling it would); a second process wanting
+    the entry waits, and once the lock is released it loads this one's machine code instead of compiling."""
+    import fcntl
+    import subprocess
+    import sys
+    import time
+
+    monkeypatch.setenv("FSURF_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(jitcache, "ENTRIES", dict(jitcache.ENTRIES))
+    entry = jitcache.Entry("test doubler waits", _double, _signature)
+    with jitcache.compiled_modules() as folder:
+        folder.mkdir(parents=True, exist_ok=True)
+    lock = open(folder / ".test-doubler-waits.lock", "a")  # noqa: SIM115
+    fcntl.flock(lock, fcntl.LOCK_EX)
+    other = subprocess.Popen(
+        [sys.executable, "-c", WAITER, str(Path(__file__).parent)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        time.sleep(3.0)
+        assert other.poll() is None  # waiting for the lock, not compiling
+        with jitcache.compiled_modules():  # compiled here, into the shared cache (not through load: the lock is ours)
+            entry.dispatcher.compile(_signature())
+    finally:
+        fcntl.flock(lock, fcntl.LOCK_UN)
+        lock.close()
+    hits, misses = other.communicate(timeout=120)[0].split()
+    assert other.returncode == 0 and int(hits) == 1 and int(misses) == 0  # loaded, not compiled again
+
+
+WAITER = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+import test_jitcache
+from fsurf import jitcache
+entry = jitcache.Entry("test doubler waits", test_jitcache._double, test_jitcache._signature)
+x, out = np.arange(4.0), np.empty(4)
+entry.load()(x, out)
+assert (out == 2 * x).all()
+stats = entry.dispatcher.stats
+print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+"""

@@ -103,6 +103,18 @@ def test_robust_plans_hold_only_while_the_pre_pass_and_packets_cannot_run(fresh,
     assert _planned(scene, _plan_key(scene)) is None  # packets could march it now: choose again
 
 
+def test_a_robust_plan_gives_way_where_the_pre_pass_would_run(fresh, monkeypatch):
+    """The plan asks the pre-pass's own rule (skip.pays_off), not a copy of it: where skipping is wanted now
+    (here forced, as tests/march/test_skip.py forces it), the render skips rather than replaying the plan."""
+    from fsurf.march import skip
+
+    assert fsurf.render(EGGCRATE, **SMALL).stats["plan"] == "written"
+    skip.ENTRY.load()
+    monkeypatch.setattr(skip, "pays_off", lambda expr, rays: True)
+    again = fsurf.render(EGGCRATE, **SMALL)
+    assert again.stats["skip_empty"] and again.stats["plan"] != "used"
+
+
 def test_scenes_that_need_f_have_no_plan(fresh):
     assert _plan_key(scene_from_text(EGGCRATE).set("view", "fit")) is None
     parsed = Scene().apply(parse(EGGCRATE)[0][0])  # parsed in full, outside the meaning cache: no meaning key

@@ -49,12 +49,12 @@ class Warmed:
 
 
 def entries():
-    """Every entry point fsurf has (their modules imported)."""
+    """Every entry point fsurf has (their modules imported); not others' made in this process (a benchmark's)."""
     from fsurf import jitcache
 
     for module in ENTRY_MODULES:
         importlib.import_module(module)
-    return list(jitcache.ENTRIES.values())
+    return [entry for entry in jitcache.ENTRIES.values() if entry.function.__module__.startswith("fsurf.")]
 
 
 def warm(report: Callable[[Warmed], None] | None = None) -> list[Warmed]:

@@ -30,16 +30,13 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-import sympy
 from numba import njit, prange, types
 
 from fsurf import camera as cameras
 from fsurf.errors import FsurfError
-from fsurf.fourier.spec import Fourier
 from fsurf.jitcache import Entry
 from fsurf.kernels.cache import load_generated
 from fsurf.kernels.inclusion import down, up
-from fsurf.kernels.interval import generate_source
 from fsurf.kernels.signatures import interval_type
 from fsurf.march.rays import box_array, clip
 
@@ -188,7 +185,7 @@ def load() -> Callable:
 
 def pays_off(expr, rays: int) -> bool:
     """Whether skipping saves more than it costs: where F has a fourier() term, or the image
-    has at least MIN_RAYS pixels.
+    has at least MIN_RAYS pixels (`expr` None: an F known to have none, as a render plan's).
 
     A Fourier term's interval bound is one evaluation of its series (at the
     box's centre, ± its Lipschitz bound), about what a point evaluation costs,
@@ -198,7 +195,13 @@ def pays_off(expr, rays: int) -> bool:
     images (0-40% faster at 256², 10-45% at 512²), and not in small ones (up to
     40% slower at 128², on the Barth sextic). bench/skip_empty.py measures it.
     """
-    return rays >= MIN_RAYS or bool(expr.atoms(Fourier))
+    return rays >= MIN_RAYS or (expr is not None and _has_fourier(expr))
+
+
+def _has_fourier(expr) -> bool:
+    from fsurf.fourier.spec import Fourier  # (sympy: imported where F is at hand, not for a render plan's check)
+
+    return bool(expr.atoms(Fourier))
 
 
 def wanted(scene, expr) -> bool:
@@ -215,7 +218,7 @@ def cold(expr) -> bool:
     render goes without it (and shows sooner). `fsurf warmup`, a certified
     render or a Fourier term's render compiles it, and from then on it runs.
     """
-    return not ENTRY.cached() and not expr.atoms(Fourier)
+    return not ENTRY.cached() and not _has_fourier(expr)
 
 
 def interval_kernel(scene, expr, parameters: tuple[str, ...]):
@@ -243,6 +246,10 @@ def value_kernel(expr, parameters: tuple[str, ...], equation: str = ""):
 @functools.lru_cache(maxsize=64)
 def _value_kernel(expr, parameters: tuple[str, ...], equation: str):
     """The interval kernel of F alone; remembered, as generating its source takes sympy a while."""
+    import sympy
+
+    from fsurf.kernels.interval import generate_source
+
     source = generate_source(expr, (sympy.S.Zero,) * 3, parameters, equation)
     return load_generated(source, "interval").interval
 
