@@ -178,46 +178,14 @@ class Entry:
         with self._lock:
             if self._loaded is None:
                 cold = not self.cached()
-                with compiled_modules() as folder, quick_loads(), _one_compiler(folder, self.name, cold):
-                    cold = cold and not self.cached()  # another process may have compiled it while this one waited
-                    start = time.perf_counter()
+                start = time.perf_counter()
+                with compiled_modules(), quick_loads():
                     self.dispatcher.compile(self.signature())
                 self.dispatcher.disable_compile()  # as with a signature given up front: no other types
                 if cold:
                     _record_compile_time(self.name, time.perf_counter() - start)
                 self._loaded = self.dispatcher
             return self._loaded
-
-
-@contextlib.contextmanager
-def _one_compiler(folder: Path, name: str, cold: bool):
-    """While an entry is compiled, other processes wanting it wait, then load it from numba's cache.
-
-    Processes that start together (test workers, `--workers`, a gallery's
-    renders) would otherwise each compile the same entry at once, each for
-    the full time. An advisory lock on a file beside numba's cache (released
-    by the system if its holder dies); where file locks are not available
-    (Windows), each process compiles its own, as numba would.
-    """
-    try:
-        import fcntl
-    except ImportError:
-        fcntl = None
-    if not cold or fcntl is None:
-        yield
-        return
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        handle = open(folder / f".{name.replace(' ', '-')}.lock", "a")  # noqa: SIM115 (held across the yield)
-    except OSError:
-        yield  # a read-only cache folder: numba compiles in memory, nothing to share
-        return
-    with handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def prepare(entries) -> None:
