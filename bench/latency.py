@@ -109,6 +109,14 @@ def run(quick: bool = False, previous=None, log=print) -> list[Table]:
 
     with tempfile.TemporaryDirectory(prefix="fsurf-bench-cache-") as cache:
         env = {"FSURF_CACHE_DIR": cache}
+        if not os.environ.get("NUMBA_CACHE_DIR"):  # else numba's cache is outside fsurf's folder already
+            # numba's cache lives in fsurf's folder: the empty one shares this machine's, so that only the
+            # kernel is cold (a marcher compiled from nothing is the full run's row below, not this one)
+            from fsurf import jitcache
+
+            shared = jitcache.cache_dir() / "numba"
+            shared.mkdir(parents=True, exist_ok=True)
+            os.symlink(shared, Path(cache) / "numba", target_is_directory=True)
         cold = child(EQUATION, [first_px], env)
         r = cold["renders"][0]
         add("cold cache: compile a new equation", r["kernel_compile_s"], "s", "kernel generated and compiled")

@@ -33,3 +33,31 @@ from hypothesis import settings  # noqa: E402
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
+
+
+def pytest_configure(config):
+    """Before xdist's workers start, compile fsurf's entry points once, a process per core.
+
+    Otherwise every worker, and every fsurf process a test starts, compiles
+    each cold marcher for itself (the certified one for a minute), at the same
+    time; compiled here once, they all load it from numba's cache. Runs only
+    where workers are started and something is not in the cache yet;
+    FSURF_TEST_WARMUP=0 turns it off.
+    """
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    if os.environ.get("FSURF_TEST_WARMUP") == "0":
+        return
+    from fsurf.app import warmup
+
+    if all(entry.cached() for entry in warmup.entries()):
+        return
+    import time
+
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    say = reporter.write_line if reporter is not None else print
+    start = time.perf_counter()
+    jobs = min(warmup.default_jobs(), config.option.numprocesses)
+    say(f"compiling fsurf's entry points for this machine first ({jobs} processes; once, then numba's cache)")
+    warmed = warmup.warm(jobs=jobs)
+    say(f"compiled {sum(w.compiled for w in warmed)} entry points in {time.perf_counter() - start:.0f} s")

@@ -7,15 +7,20 @@ kernels call (inclusion functions, the Fourier evaluator), so that a later
 first render, in this process or any other on the machine (local worker
 processes share the cache folder), only loads them. `warm_cluster` runs
 `warm` on every worker of a Dask cluster, whose machines have caches of
-their own.
+their own. With `jobs` above one, the cold entries compile in that many
+processes at once (numba compiles on one core a process), longest first.
 """
 
 from __future__ import annotations
 
 import importlib
+import json
+import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 # the modules that define entry points (each registers its ENTRY in fsurf.jitcache.ENTRIES when imported)
 ENTRY_MODULES = (
@@ -57,29 +62,111 @@ def entries():
     return [entry for entry in jitcache.ENTRIES.values() if entry.function.__module__.startswith("fsurf.")]
 
 
-def warm(report: Callable[[Warmed], None] | None = None) -> list[Warmed]:
-    """Compile (or load) every entry point, then render the warm-up scenes; returns what each entry took."""
+def warm(report: Callable[[Warmed], None] | None = None, jobs: int = 1) -> list[Warmed]:
+    """Compile (or load) every entry point, then render the warm-up scenes; returns what each entry took.
+
+    With `jobs` > 1 the entries not in the cache are compiled in `jobs` new
+    processes at once, then the scenes are rendered split among as many (a
+    scene's marcher is compiled by then); this process loads what they made.
+    """
     from fsurf import jitcache
+
+    every = entries()
+    cold = [entry for entry in every if not entry.cached()]
+    if jobs > 1 and cold:
+        out = _in_processes([[entry.name] for entry in cold], jobs, report, "entries")
+        _in_processes([[text] for text in (MESH, *SCENES)], jobs, None, "scenes")  # the mesh's is the longest
+        for entry in every:  # all from the cache now
+            entry.load()
+        return out + [Warmed(entry.name, 0.0, False) for entry in every if entry not in cold]
+    out = []
+    announce, jitcache.announce = jitcache.announce, None  # the caller reports each entry itself
+    try:
+        for entry in every:
+            out.append(_load(entry))
+            if report is not None:
+                report(out[-1])
+        for text in (*SCENES, MESH):
+            _render(text)
+    finally:
+        jitcache.announce = announce
+    return out
+
+
+MESH = "mesh"  # the warm-up's mesh of a sphere: the mesher's serial stages too
+
+
+def _load(entry) -> Warmed:
+    cold = not entry.cached()
+    start = time.perf_counter()
+    entry.load()
+    return Warmed(entry.name, time.perf_counter() - start, cold)
+
+
+def _render(text: str) -> None:
     from fsurf.app.mesh import mesh
     from fsurf.render import render
     from fsurf.scene import scene_from_text
 
+    if text == MESH:
+        mesh("x^2 + y^2 + z^2 = 1", bounds=(-1.5, 1.5), resolution=8, refine=True)
+    else:
+        render(scene_from_text(text, source="<warmup>"))
+
+
+def _in_processes(tasks: list[list[str]], jobs: int, report, kind: str) -> list[Warmed]:
+    """Run `tasks` (entry names or scene texts) in `jobs` child processes, longest entries first."""
+    from fsurf import jitcache
+
+    shares: list[list[list[str]]] = [[] for _ in range(jobs)]
+    if kind == "entries":  # longest first, each to the process with the least so far
+        loads = [0.0] * jobs
+        for names in sorted(tasks, key=lambda names: -jitcache.ENTRIES[names[0]].expected_s()):
+            least = loads.index(min(loads))
+            shares[least].append(names)
+            loads[least] += jitcache.ENTRIES[names[0]].expected_s()
+    else:
+        shares = [tasks[i::jobs] for i in range(jobs)]
+    children = [
+        subprocess.Popen(
+            [sys.executable, "-c", "from fsurf.app.warmup import _child; _child()", kind, json.dumps(share)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for share in shares
+        if share
+    ]
     out = []
-    announce, jitcache.announce = jitcache.announce, None  # the caller reports each entry itself
-    try:
-        for entry in entries():
-            cold = not entry.cached()
-            start = time.perf_counter()
-            entry.load()
-            out.append(Warmed(entry.name, time.perf_counter() - start, cold))
+    for child in children:
+        stdout, stderr = child.communicate()
+        if child.returncode != 0:
+            last = stderr.strip().splitlines()[-1] if stderr.strip() else f"exit status {child.returncode}"
+            raise RuntimeError(f"a warm-up process failed: {last}")
+        for line in stdout.splitlines():
+            out.append(Warmed(**json.loads(line)))
             if report is not None:
                 report(out[-1])
-        for text in SCENES:
-            render(scene_from_text(text, source="<warmup>"))
-        mesh("x^2 + y^2 + z^2 = 1", bounds=(-1.5, 1.5), resolution=8, refine=True)  # the mesher's serial stages too
-    finally:
-        jitcache.announce = announce
     return out
+
+
+def _child() -> None:
+    """A warm-up process: `kind` (entries or scenes) and a JSON list of tasks in argv; one JSON line an entry."""
+    from fsurf import jitcache
+
+    kind, tasks = sys.argv[1], json.loads(sys.argv[2])
+    jitcache.announce = None
+    for [task] in tasks:
+        if kind == "entries":
+            entries()
+            print(json.dumps(asdict(_load(jitcache.ENTRIES[task]))), flush=True)
+        else:
+            _render(task)
+
+
+def default_jobs() -> int:
+    """One warm-up process per core this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def warm_cluster(address: str) -> dict[str, list[Warmed]]:

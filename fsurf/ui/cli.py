@@ -349,6 +349,7 @@ def _parser() -> argparse.ArgumentParser:
     warmup = sub.add_parser(
         "warmup", help="compile fsurf's marchers for this machine (or a cluster's workers) ahead of time"
     )
+    warmup.add_argument("--jobs", type=int, metavar="N", help=_help("compile in N processes at once", "one per core"))
     warmup.add_argument(
         "--scheduler",
         metavar="tcp://HOST:PORT",
@@ -695,9 +696,12 @@ def _warmup(args) -> int:
     def line(w) -> str:
         return f"{w.name}: {'compiled in' if w.compiled else 'in the cache, loaded in'} {w.seconds:.1f} s"
 
+    jobs = warmup.default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        raise FsurfError(f"--jobs must be 1 or more, got {jobs}")
     start = time.perf_counter()
     print("compiling fsurf for this machine (once; a later update compiles again)", flush=True)
-    warmup.warm(report=lambda w: print("  " + line(w), flush=True))
+    warmup.warm(report=lambda w: print("  " + line(w), flush=True), jobs=jobs)
     print(f"done in {time.perf_counter() - start:.1f} s: first renders here now only load the compiled code")
     scheduler = args.scheduler or os.environ.get(SCHEDULER_ENV)
     if scheduler:
