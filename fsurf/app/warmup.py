@@ -16,6 +16,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -118,13 +119,8 @@ def _in_processes(tasks: list[list[str]], jobs: int, report, kind: str) -> list[
     """Run `tasks` (entry names or scene texts) in `jobs` child processes, longest entries first."""
     from fsurf import jitcache
 
-    shares: list[list[list[str]]] = [[] for _ in range(jobs)]
-    if kind == "entries":  # longest first, each to the process with the least so far
-        loads = [0.0] * jobs
-        for names in sorted(tasks, key=lambda names: -jitcache.ENTRIES[names[0]].expected_s()):
-            least = loads.index(min(loads))
-            shares[least].append(names)
-            loads[least] += jitcache.ENTRIES[names[0]].expected_s()
+    if kind == "entries":
+        shares = split(tasks, [jitcache.ENTRIES[names[0]].expected_s() for names in tasks], jobs)
     else:
         shares = [tasks[i::jobs] for i in range(jobs)]
     children = [
@@ -141,13 +137,30 @@ def _in_processes(tasks: list[list[str]], jobs: int, report, kind: str) -> list[
     for child in children:
         stdout, stderr = child.communicate()
         if child.returncode != 0:
-            last = stderr.strip().splitlines()[-1] if stderr.strip() else f"exit status {child.returncode}"
-            raise RuntimeError(f"a warm-up process failed: {last}")
+            raise RuntimeError(f"a warm-up process failed: {_why(stderr) or f'exit status {child.returncode}'}")
         for line in stdout.splitlines():
             out.append(Warmed(**json.loads(line)))
             if report is not None:
                 report(out[-1])
     return out
+
+
+def _why(stderr: str) -> str:
+    """The exception a child's traceback ends with, its message's every line (a parse error's caret too)."""
+    lines = stderr.rstrip().splitlines()
+    starts = [i for i, line in enumerate(lines) if re.match(r"[A-Za-z_][\w.]*(Error|Exception|Interrupt)\b", line)]
+    return "\n".join(lines[starts[-1] :] if starts else lines[-1:])
+
+
+def split(tasks: list, seconds: list[float], jobs: int) -> list[list]:
+    """`tasks` in `jobs` shares of about equal time: longest first, each to the share with the least so far."""
+    shares: list[list] = [[] for _ in range(jobs)]
+    loads = [0.0] * jobs
+    for task, cost in sorted(zip(tasks, seconds, strict=True), key=lambda pair: -pair[1]):
+        least = loads.index(min(loads))
+        shares[least].append(task)
+        loads[least] += cost
+    return shares
 
 
 def _child() -> None:
