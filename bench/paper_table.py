@@ -21,7 +21,7 @@ from bench.baselines import paper
 from bench.measure import budgeted
 from bench.report import Column, Table
 
-SIZES, QUICK_SIZES = (50, 100, 500), (50, 100)
+SIZES, QUICK_SIZES = (50, 100, 500), (50,)
 REPEATS, QUICK_REPEATS = 5, 3
 BUDGET_S, QUICK_BUDGET_S = 30.0, 2.0  # timed seconds per renderer and cell at most: slow frames repeat less
 

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.cache import fresh_cache
 
 EQUATION = "x^2 + y^2 + z^2 + 0.3 sin(7x) sin(7y) = 1.0625"
 
@@ -68,8 +69,7 @@ def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path, tmp_path_factory)
 
 
 def test_a_damaged_kernel_cache_is_rebuilt(tmp_path):
-    env = {**os.environ, "FSURF_CACHE_DIR": str(tmp_path)}
-    # method robust: a fresh cache compiles the marcher too, robust's in a sixth of the certified default's time
+    env = {**os.environ, "FSURF_CACHE_DIR": str(fresh_cache(tmp_path))}
     args = ("render", EQUATION, "--method", "robust", "--size", "8x8", "-o", str(tmp_path / "a.png"), "--stats")
     assert fsurf(*args, env=env).returncode == 0
     entries = list((tmp_path / "kernels" / "__pycache__").iterdir())
@@ -88,7 +88,7 @@ def test_a_damaged_kernel_cache_is_rebuilt(tmp_path):
 
 
 def test_two_processes_compiling_the_same_equation_at_once(tmp_path):
-    env = {**os.environ, "FSURF_CACHE_DIR": str(tmp_path)}
+    env = {**os.environ, "FSURF_CACHE_DIR": str(fresh_cache(tmp_path))}
     procs = [
         subprocess.Popen(
             [
@@ -98,7 +98,7 @@ def test_two_processes_compiling_the_same_equation_at_once(tmp_path):
                 "render",
                 EQUATION + " + 0.001",
                 "--method",
-                "robust",  # a fresh cache compiles the marcher too: robust's is the quickest
+                "robust",
                 "--size",
                 "8x8",
                 "-o",

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers.cache import fresh_cache
 
 from fsurf import image
 from fsurf.ui import cli
@@ -54,9 +55,9 @@ def test_show_code_prints_the_kernel():
 
 
 def test_a_second_process_finds_the_kernel_in_the_cache(tmp_path):
-    env = {"FSURF_CACHE_DIR": str(tmp_path / "cache")}
+    env = {"FSURF_CACHE_DIR": str(fresh_cache(tmp_path / "cache"))}
     args = ("render", "x^2 + y^2 + z^2 = 1.2345", "--method", "robust", "--size", "8x8", "-o", str(tmp_path / "s.png"))
-    args += ("--stats",)  # method robust: a fresh cache compiles the marcher too, robust's the quickest
+    args += ("--stats",)
     first, second = fsurf(*args, env=env), fsurf(*args, env=env)
     assert first.returncode == second.returncode == 0, first.stderr + second.stderr
     assert "kernel compiled" in first.stdout
