@@ -94,3 +94,28 @@ def settle(driver, timeout: float = 300) -> dict:
 def shown_png(driver) -> bytes:
     """The PNG bytes the image element shows, as the server sent them."""
     return base64.b64decode(driver.execute_script("return window.fsurfView.png()"))
+
+
+def cpu_seconds(driver) -> float:
+    """CPU seconds (user + system) spent so far by chromedriver and every process under it (Chromium's); Linux only."""
+    root = driver.service.process.pid
+    children: dict[int, list[int]] = {}
+    times: dict[int, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # gone meanwhile
+        pid, parent = int(entry), int(fields[1])
+        children.setdefault(parent, []).append(pid)
+        times[pid] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    total, todo = 0.0, [root]
+    while todo:
+        pid = todo.pop()
+        total += times.get(pid, 0.0)
+        todo += children.get(pid, [])
+    return total

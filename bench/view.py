@@ -3,8 +3,8 @@
 `python -m bench.view [--quick]`. The server runs in this process
 (fsurf.ui.view.running); headless Chromium (bench.browser) loads the page
 with a 512² scene, so previews are 256² (aa 1). Times are the page's own:
-an input event's timeStamp to the moment the decoded preview replaced the
-image (performance.now(), one clock).
+an input event's timeStamp to the start of the animation frame that draws
+the decoded preview (performance.now(), one clock).
 
 - Slider: a real key press (→) on the parameter's slider, one at a time
   once the page has settled on the full image; the preview that answers it.
@@ -16,7 +16,11 @@ image (performance.now(), one clock).
 
 The goal (issue 21): a preview within 150 ms of the input and at least 10
 frames per second while dragging, for the eggcrate and the torus. The
-machine is shared, so the load average is reported beside each row.
+machine is shared, so the load average is reported beside each row, and
+the second table says where a preview's time went: the server's own
+figures (march, shading, PNG, the CPU seconds its process spent per
+frame, every thread) and the page's (the socket, decoding and drawing),
+and the CPU the server and the browser used per second of the drag.
 """
 
 from __future__ import annotations
@@ -62,23 +66,27 @@ def page_log(driver) -> list[dict]:
     return driver.execute_script("return window.fsurfView.log")
 
 
-def slider_latencies(driver, name: str, trials: int) -> tuple[list[float], list[float]]:
-    """(input → preview shown, server render) in ms, one slider step at a time."""
+def shown(entry: dict) -> float:
+    """When a logged image was on screen: the animation frame that draws it (the decode's end, before one ran)."""
+    return entry.get("paintedAt") or entry["shownAt"]
+
+
+def slider_previews(driver, name: str, trials: int) -> list[dict]:
+    """The preview that answered each slider step (a real key press), one step at a time: the page's log entries."""
     from selenium.webdriver.common.keys import Keys
 
     slider = driver.find_element("id", f"slider-{name}")
-    latencies, renders = [], []
+    answers = []
     for trial in range(trials):
         seen = len(page_log(driver))
         slider.send_keys(Keys.ARROW_RIGHT if trial % 2 == 0 else Keys.ARROW_LEFT)
         browser.settle(driver, timeout=600)
+        time.sleep(0.05)  # the last frame's animation callback has run
         previews = [e for e in page_log(driver)[seen:] if e["quality"] == "preview" and e.get("inputAt") is not None]
         if previews:
-            first = previews[0]
-            latencies.append(first["shownAt"] - first["inputAt"])
-            renders.append(first["render_ms"])
+            answers.append(previews[0])
         time.sleep(0.2)
-    return latencies, renders
+    return answers
 
 
 def orbit(driver, seconds: float) -> dict:
@@ -94,6 +102,7 @@ def orbit(driver, seconds: float) -> dict:
     mouse("mouseMoved", x, 0)
     mouse("mousePressed", x)
     start_page = driver.execute_script("return performance.now()")
+    cpu_server, cpu_browser = time.process_time(), browser.cpu_seconds(driver)
     moves, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         moves += 1
@@ -102,23 +111,42 @@ def orbit(driver, seconds: float) -> dict:
         if pause > 0:
             time.sleep(pause)
     end_page = driver.execute_script("return performance.now()")
+    wall_s = time.perf_counter() - start
+    cpu_server, cpu_browser = time.process_time() - cpu_server, browser.cpu_seconds(driver) - cpu_browser
     mouse("mouseReleased", x + 2 * moves, 0)
     browser.settle(driver, timeout=600)
     frames = [
         e
         for e in page_log(driver)[seen:]
-        if e["quality"] == "preview" and start_page <= e["shownAt"] <= end_page and e.get("inputAt") is not None
+        if e["quality"] == "preview" and start_page <= shown(e) <= end_page and e.get("inputAt") is not None
     ]
     span_s = (end_page - start_page) / 1000
-    lags = [e["shownAt"] - e["inputAt"] for e in frames]
-    gaps = [b["shownAt"] - a["shownAt"] for a, b in zip(frames, frames[1:], strict=False)]
+    lags = [shown(e) - e["inputAt"] for e in frames]
+    gaps = [shown(b) - shown(a) for a, b in zip(frames, frames[1:], strict=False)]
     return {
         "moves_per_s": moves / span_s,
         "fps": len(frames) / span_s,
         "frame_ms": statistics.median(gaps) if gaps else None,
         "lag_ms": statistics.median(lags) if lags else None,
-        "render_ms": statistics.median(e["render_ms"] for e in frames) if frames else None,
+        "render_ms": _median(frames, "render_ms"),
+        "frames": frames,
+        "server_cpu": cpu_server / wall_s,  # this process: the server, and Selenium's client sending the moves
+        "browser_cpu": cpu_browser / wall_s,  # Chromium's processes and chromedriver
     }
+
+
+def _median(entries: list[dict], key: str) -> float | None:
+    values = [e[key] for e in entries if e.get(key) is not None]
+    return statistics.median(values) if values else None
+
+
+def breakdown(entries: list[dict]) -> dict:
+    """Medians of where the previews' time went: the server's figures and the page's."""
+    for e in entries:
+        e["to_server_ms"] = e["arrivedAt"] - e["inputAt"] - e["server_ms"]  # input → sent, the socket both ways
+        e["page_ms"] = shown(e) - e["arrivedAt"]  # decode and draw
+    keys = ("wait_ms", "march_ms", "shade_ms", "render_ms", "encode_ms", "cpu_ms", "to_server_ms", "page_ms")
+    return {key: _median(entries, key) for key in keys}
 
 
 def run(quick: bool = False, log=print, trials: int | None = None, seconds: float | None = None) -> list[Table]:
@@ -137,24 +165,39 @@ def run(quick: bool = False, log=print, trials: int | None = None, seconds: floa
         Column("goal", "goal met"),
         Column("load", "load (1 min)"),
     ]
+    parts = [
+        Column("scene", "scene"),
+        Column("input", "input"),
+        Column("wait_ms", "queued ms", ".0f"),
+        Column("march_ms", "march ms", ".0f"),
+        Column("shade_ms", "shade ms", ".0f"),
+        Column("render_ms", "render ms", ".0f"),
+        Column("encode_ms", "PNG ms", ".1f"),
+        Column("cpu_ms", "server CPU ms/frame", ".0f"),
+        Column("to_server_ms", "input, socket ms", ".0f"),
+        Column("page_ms", "decode, draw ms", ".0f"),
+        Column("cpu_share", "CPU cores: server / browser", ""),
+    ]
     title = "fsurf view in headless Chromium: slider and orbit at a 256² preview"
+    where = "Where a preview's time goes (medians per frame)"
     found = browser.find()
     if isinstance(found, str):
-        return [Table(title, columns, skipped=f"skipped: {found}")]
+        return [Table(title, columns, skipped=f"skipped: {found}"), Table(where, parts, skipped=f"skipped: {found}")]
     trials = trials or (4 if quick else 15)
     seconds = seconds or (2.0 if quick else 5.0)
-    rows = []
+    rows, splits = [], []
     with viewer.running() as view, browser.chromium() as driver:
         for name, template in SCENES.items():
             before = load()
             log(f"{name}: loading (the first render compiles its kernels)")
             open_scene(driver, view, template.format(n=SIZE))
-            slider_latencies(driver, PARAMETER[name], 2)  # warm: the preview size's first render
+            slider_previews(driver, PARAMETER[name], 2)  # warm: the preview size's first render
             log(f"{name}: {trials} slider steps")
-            latencies, renders = slider_latencies(driver, PARAMETER[name], trials)
+            answers = slider_previews(driver, PARAMETER[name], trials)
+            latencies = sorted(shown(e) - e["inputAt"] for e in answers)
+            renders = [e["render_ms"] for e in answers]
             log(f"{name}: orbiting for {seconds:g} s")
             dragged = orbit(driver, seconds)
-            latencies.sort()
             median = statistics.median(latencies) if latencies else None
             met = median is not None and median <= GOAL_MS and dragged["fps"] >= GOAL_FPS
             rows.append(
@@ -173,15 +216,27 @@ def run(quick: bool = False, log=print, trials: int | None = None, seconds: floa
                     "load": f"{before} → {load()}",
                 }
             )
+            splits.append({"scene": name, "input": "slider", **breakdown(answers)})
+            cpu_share = f"{dragged['server_cpu']:.2f} / {dragged['browser_cpu']:.2f}"
+            splits.append({"scene": name, "input": "orbit", **breakdown(dragged["frames"]), "cpu_share": cpu_share})
     notes = [
         f"Full images {SIZE}², previews {viewer.PREVIEW_SIDE}² at aa 1; goal: ≤ {GOAL_MS:.0f} ms from a slider step "
         f"to its preview, ≥ {GOAL_FPS:.0f} frames/s while dragging (mouse moves at {MOVE_HZ:.0f} Hz).",
-        "Times are the page's: the input event's timeStamp to the decoded preview on screen; 'its render' is the "
-        "server's render_scene alone; the rest is the socket, PNG encoding and decoding, and waiting for the worker.",
+        "Times are the page's: the input event's timeStamp to the animation frame that draws the decoded preview; "
+        "'its render' is the server's render_scene alone; the rest is the socket, the PNG, decoding and drawing, "
+        "and waiting for the worker (the second table).",
         f"{trials} slider steps and a {seconds:g} s drag per scene; Chromium, the server and the renders share the "
         "machine's cores with whatever else runs (the load column).",
     ]
-    return [Table(title, columns, rows, notes)]
+    where_notes = [
+        "queued: the request waited for the worker's previous render; render = march + shade + the rest of "
+        "render_scene; server CPU: the process's CPU time (all its threads) from the worker taking the request to "
+        "the image sent (in the benchmark the process also runs Selenium's client); input, socket: the page's input "
+        "to the image's arrival less the server's time; decode, draw: arrival to the frame that draws it.",
+        "CPU cores: CPU seconds per second of the drag, of this process (server and Selenium's client) and of "
+        "Chromium's processes with chromedriver; the machine has 2.",
+    ]
+    return [Table(title, columns, rows, notes), Table(where, parts, splits, where_notes)]
 
 
 def main(argv: list[str] | None = None) -> int:

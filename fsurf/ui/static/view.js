@@ -213,6 +213,7 @@
       return;
     }
     if (header.id <= state.shownId) return URL.revokeObjectURL(url); // a newer one got there first
+    const decodedAt = performance.now();
     image.src = url;
     if (shownUrl) URL.revokeObjectURL(shownUrl);
     shownUrl = url;
@@ -223,7 +224,9 @@
     image.dataset.quality = header.quality;
     const sent = state.sent[header.id] || {};
     const shownAt = performance.now();
-    log.push({ ...header, inputAt: sent.inputAt, sentAt: sent.sentAt, arrivedAt, shownAt });
+    const entry = { ...header, inputAt: sent.inputAt, sentAt: sent.sentAt, arrivedAt, decodedAt, shownAt };
+    log.push(entry);
+    requestAnimationFrame(() => (entry.paintedAt = performance.now())); // the frame that draws it begins
     if (header.id > state.errorId) {
       state.error = null;
       errorBox.hidden = true;
