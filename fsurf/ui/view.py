@@ -66,6 +66,13 @@ PREVIEW_SIDE = 256  # a preview's longer side, in pixels
 # zlib level of the PNGs sent to the page (page_png): stored, as they only cross the loopback (a 512² full
 # image at level 1 took 57 ms more, to save 0.8 MB)
 PNG_LEVEL = 0
+# what a preview marches with instead of the scene's method. certified (never misses a first root) took a
+# sixth more CPU than robust for the eggcrate's 256² preview (133 against 114 ms, loaded 2-core machine; the
+# same pixels); robust can miss a surface thinner than its step, but a preview only shows while input moves,
+# and the full image that follows at rest is marched with the scene's own method. Empty-space skipping is
+# left off: it saved 4 ms there, and it would compile an interval kernel for each new equation.
+PREVIEW_METHOD = {"certified": "robust"}
+PREVIEW_SWITCHES = {"skip_empty": 0}
 PARSED_SCRIPTS = 16  # scripts whose parsed scenes are kept, newest first
 PICKABLE = 4  # renders per page whose depth is kept for double-click (8 bytes a pixel)
 DEFAULT_SCRIPT = "# the egg crate: drag to orbit, wheel to zoom, slide a\na := -0.1\nsin(x) sin(y) sin(z) = a\n"
@@ -122,7 +129,7 @@ class Request:
     script: str = ""
     camera: dict | None = None  # theta, phi, distance, look_at, fov: the orbit camera; None: the script's camera
     params: dict = field(default_factory=dict)  # parameter name → value, overriding the script's
-    quality: str = "full"  # preview or full
+    quality: str = "full"  # preview or full (the page's); start: the start-up render, preview-sized
     format: str = "png"  # what a save writes: png, exr, or a mesh type (.stl ...)
     resolution: int | None = None  # a mesh's cells along the box's longest side
     u: float = 0.5  # a pick's place in the image, 0..1 from the left and from the top
@@ -314,10 +321,13 @@ def view_scene(base: Scene, request: Request, limits: Limits) -> Scene:
         scene = dataclasses.replace(scene, camera=orbit)
     if request.format not in MESH_TYPES:  # a mesh has no pixels
         check_limits(scene, limits)
-    if request.kind == "render" and request.quality == "preview":
+    if request.kind == "render" and request.quality in ("preview", "start"):
         scale = min(1.0, PREVIEW_SIDE / max(scene.width, scene.height))
         width, height = (max(1, round(n * scale)) for n in (scene.width, scene.height))
         scene = dataclasses.replace(scene, width=width, height=height, aa=1)
+        if request.quality == "preview" and scene.method in PREVIEW_METHOD:
+            settings = {**scene.settings, **PREVIEW_SWITCHES}
+            scene = dataclasses.replace(scene, method=PREVIEW_METHOD[scene.method], settings=settings)
     return scene
 
 
@@ -653,7 +663,9 @@ class View:
             ) as server:
                 self.sockets = list(server.sockets)
                 self.port = self.sockets[0].getsockname()[1]
-                self.renderer.submit(Job(Request("render", 0, self.script, quality="preview"), _Nobody(self)))
+                # the start-up render: preview-sized, with the scene's own method, so both it and the
+                # previews' kernels are compiled while the browser opens
+                self.renderer.submit(Job(Request("render", 0, self.script, quality="start"), _Nobody(self)))
                 if ready is not None:
                     ready(self)
                 await (stop if stop is not None else asyncio.get_running_loop().create_future())
