@@ -98,7 +98,11 @@ def shown_png(driver) -> bytes:
 
 def cpu_seconds(driver) -> float:
     """CPU seconds (user + system) spent so far by chromedriver and every process under it (Chromium's); Linux only."""
-    root = driver.service.process.pid
+    return process_cpu_seconds(driver.service.process.pid)
+
+
+def process_cpu_seconds(root: int) -> float:
+    """CPU seconds (user + system) spent so far by process `root` and its descendants, from /proc; Linux only."""
     children: dict[int, list[int]] = {}
     times: dict[int, float] = {}
     tick = os.sysconf("SC_CLK_TCK")

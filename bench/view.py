@@ -1,7 +1,9 @@
 """fsurf view in a real browser: a slider step to its preview on the page, and frames per second while orbiting.
 
-`python -m bench.view [--quick]`. The server runs in this process
-(fsurf.ui.view.running); headless Chromium (bench.browser) loads the page
+`python -m bench.view [--quick] [--in-process]`. The server is `fsurf
+view --no-browser` in a process of its own, as a user runs it (with
+--in-process, and in the tests: fsurf.ui.view.running in a thread of this
+one, beside Selenium's client); headless Chromium (bench.browser) loads the page
 with a 512² scene, so previews are 256² (aa 1). Times are the page's own:
 an input event's timeStamp to the start of the animation frame that draws
 the decoded preview (performance.now(), one clock).
@@ -26,8 +28,11 @@ and the CPU the server and the browser used per second of the drag.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import statistics
+import subprocess
 import sys
 import time
 import urllib.parse
@@ -54,6 +59,35 @@ def load() -> str:
     except OSError:
         return "-"
     return f"{one:.1f} on {os.cpu_count()} cores"
+
+
+class Served:
+    """The server the page talks to: its address, and the CPU seconds its process has spent."""
+
+    def __init__(self, url: str, pid: int | None):
+        self.url, self.pid = url, pid
+
+    def cpu_seconds(self) -> float:
+        return time.process_time() if self.pid is None else browser.process_cpu_seconds(self.pid)
+
+
+@contextlib.contextmanager
+def served(own_process: bool):
+    """`fsurf view --no-browser` in a process of its own, or fsurf.ui.view.running in this one."""
+    if not own_process:
+        with viewer.running() as view:
+            yield Served(view.url, None)
+        return
+    command = [sys.executable, "-m", "fsurf", "view", "--no-browser"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = process.stdout.readline()
+        if not first.startswith("fsurf view: "):
+            raise RuntimeError(f"fsurf view did not start: {first}{process.stderr.read()}")
+        yield Served(first.split(": ", 1)[1].strip(), process.pid)
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.communicate(timeout=60)
 
 
 def open_scene(driver, view, script: str) -> dict:
@@ -89,7 +123,7 @@ def slider_previews(driver, name: str, trials: int) -> list[dict]:
     return answers
 
 
-def orbit(driver, seconds: float) -> dict:
+def orbit(driver, view: Served, seconds: float) -> dict:
     """Drag across the image with real mouse events at 60 Hz; frames shown, their rate and their lag."""
     rect = driver.execute_script("return document.getElementById('image').getBoundingClientRect().toJSON()")
     x, y = rect["left"] + rect["width"] / 2 - 100, rect["top"] + rect["height"] / 2
@@ -102,7 +136,7 @@ def orbit(driver, seconds: float) -> dict:
     mouse("mouseMoved", x, 0)
     mouse("mousePressed", x)
     start_page = driver.execute_script("return performance.now()")
-    cpu_server, cpu_browser = time.process_time(), browser.cpu_seconds(driver)
+    cpu_server, cpu_browser = view.cpu_seconds(), browser.cpu_seconds(driver)
     moves, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         moves += 1
@@ -112,7 +146,7 @@ def orbit(driver, seconds: float) -> dict:
             time.sleep(pause)
     end_page = driver.execute_script("return performance.now()")
     wall_s = time.perf_counter() - start
-    cpu_server, cpu_browser = time.process_time() - cpu_server, browser.cpu_seconds(driver) - cpu_browser
+    cpu_server, cpu_browser = view.cpu_seconds() - cpu_server, browser.cpu_seconds(driver) - cpu_browser
     mouse("mouseReleased", x + 2 * moves, 0)
     browser.settle(driver, timeout=600)
     frames = [
@@ -130,7 +164,7 @@ def orbit(driver, seconds: float) -> dict:
         "lag_ms": statistics.median(lags) if lags else None,
         "render_ms": _median(frames, "render_ms"),
         "frames": frames,
-        "server_cpu": cpu_server / wall_s,  # this process: the server, and Selenium's client sending the moves
+        "server_cpu": cpu_server / wall_s,  # the server's process (in-process: with Selenium's client too)
         "browser_cpu": cpu_browser / wall_s,  # Chromium's processes and chromedriver
     }
 
@@ -145,11 +179,17 @@ def breakdown(entries: list[dict]) -> dict:
     for e in entries:
         e["to_server_ms"] = e["arrivedAt"] - e["inputAt"] - e["server_ms"]  # input → sent, the socket both ways
         e["page_ms"] = shown(e) - e["arrivedAt"]  # decode and draw
-    keys = ("wait_ms", "march_ms", "shade_ms", "render_ms", "encode_ms", "cpu_ms", "to_server_ms", "page_ms")
+    keys = ("idle_ms", "wait_ms", "march_ms", "shade_ms", "render_ms", "encode_ms", "cpu_ms", "to_server_ms", "page_ms")
     return {key: _median(entries, key) for key in keys}
 
 
-def run(quick: bool = False, log=print, trials: int | None = None, seconds: float | None = None) -> list[Table]:
+def run(
+    quick: bool = False,
+    log=print,
+    trials: int | None = None,
+    seconds: float | None = None,
+    own_process: bool = True,
+) -> list[Table]:
     """The table: per scene, slider → preview latencies and the orbit's frame rate, with the load."""
     columns = [
         Column("scene", "scene"),
@@ -168,6 +208,7 @@ def run(quick: bool = False, log=print, trials: int | None = None, seconds: floa
     parts = [
         Column("scene", "scene"),
         Column("input", "input"),
+        Column("idle_ms", "worker idle ms", ".0f"),
         Column("wait_ms", "queued ms", ".0f"),
         Column("march_ms", "march ms", ".0f"),
         Column("shade_ms", "shade ms", ".0f"),
@@ -179,14 +220,15 @@ def run(quick: bool = False, log=print, trials: int | None = None, seconds: floa
         Column("cpu_share", "CPU cores: server / browser", ""),
     ]
     title = "fsurf view in headless Chromium: slider and orbit at a 256² preview"
-    where = "Where a preview's time goes (medians per frame)"
+    split_title = "Where a preview's time goes (medians per frame)"
     found = browser.find()
     if isinstance(found, str):
-        return [Table(title, columns, skipped=f"skipped: {found}"), Table(where, parts, skipped=f"skipped: {found}")]
+        skipped = f"skipped: {found}"
+        return [Table(title, columns, skipped=skipped), Table(split_title, parts, skipped=skipped)]
     trials = trials or (4 if quick else 15)
     seconds = seconds or (2.0 if quick else 5.0)
     rows, splits = [], []
-    with viewer.running() as view, browser.chromium() as driver:
+    with served(own_process) as view, browser.chromium() as driver:
         for name, template in SCENES.items():
             before = load()
             log(f"{name}: loading (the first render compiles its kernels)")
@@ -197,7 +239,7 @@ def run(quick: bool = False, log=print, trials: int | None = None, seconds: floa
             latencies = sorted(shown(e) - e["inputAt"] for e in answers)
             renders = [e["render_ms"] for e in answers]
             log(f"{name}: orbiting for {seconds:g} s")
-            dragged = orbit(driver, seconds)
+            dragged = orbit(driver, view, seconds)
             median = statistics.median(latencies) if latencies else None
             met = median is not None and median <= GOAL_MS and dragged["fps"] >= GOAL_FPS
             rows.append(
@@ -228,23 +270,26 @@ def run(quick: bool = False, log=print, trials: int | None = None, seconds: floa
         f"{trials} slider steps and a {seconds:g} s drag per scene; Chromium, the server and the renders share the "
         "machine's cores with whatever else runs (the load column).",
     ]
+    where = "its own process" if own_process else "this process, beside Selenium's client"
     where_notes = [
+        "worker idle: from the worker's previous job to this one; "
         "queued: the request waited for the worker's previous render; render = march + shade + the rest of "
-        "render_scene; server CPU: the process's CPU time (all its threads) from the worker taking the request to "
-        "the image sent (in the benchmark the process also runs Selenium's client); input, socket: the page's input "
+        "render_scene; server CPU: its process's CPU time (all its threads) from the worker taking the request to "
+        f"the image sent (the server ran in {where}); input, socket: the page's input "
         "to the image's arrival less the server's time; decode, draw: arrival to the frame that draws it.",
-        "CPU cores: CPU seconds per second of the drag, of this process (server and Selenium's client) and of "
-        "Chromium's processes with chromedriver; the machine has 2.",
+        "CPU cores: CPU seconds per second of the drag, of the server's process and of Chromium's processes with "
+        "chromedriver (which relays each mouse move); the machine has 2.",
     ]
-    return [Table(title, columns, rows, notes), Table(where, parts, splits, where_notes)]
+    return [Table(title, columns, rows, notes), Table(split_title, parts, splits, where_notes)]
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.view", description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps and a shorter drag")
     parser.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    parser.add_argument("--in-process", action="store_true", help="serve from a thread of this process")
     args = parser.parse_args(argv)
-    tables = run(quick=args.quick, log=lambda *a: print(*a, file=sys.stderr))
+    tables = run(quick=args.quick, log=lambda *a: print(*a, file=sys.stderr), own_process=not args.in_process)
     for table in tables:
         print(markdown(table) if args.markdown else text(table))
     return 0

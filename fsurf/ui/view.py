@@ -451,6 +451,7 @@ class Job:
     page: Page
     received: float = field(default_factory=time.perf_counter)
     cancelled: bool = False
+    after_s: float | None = None  # seconds from the worker's previous job's end to taking this one (the benchmark)
 
     @property
     def slot(self) -> tuple:
@@ -473,6 +474,7 @@ class Renderer:
         self._waiting: OrderedDict[tuple, Job] = OrderedDict()
         self._running: Job | None = None
         self._stopped = False
+        self._ended: float | None = None
         self.done = self.dropped = self.cancelled = 0  # counts, for tests and the benchmark
         self._thread = threading.Thread(target=self._work, name="fsurf-view-render", daemon=True)
         self._thread.start()
@@ -537,6 +539,8 @@ class Renderer:
                     return
                 _, job = self._waiting.popitem(last=False)
                 self._running = job
+                if self._ended is not None:
+                    job.after_s = time.perf_counter() - self._ended
             check = self._checker(job)
             try:
                 self._run(job, check)
@@ -548,6 +552,7 @@ class Renderer:
             finally:
                 with self._lock:
                     self._running = None
+                    self._ended = time.perf_counter()
                     self.done += 1
 
 
@@ -796,6 +801,7 @@ class View:
                 "width": scene.width,
                 "height": scene.height,
                 "wait_ms": round(1000 * (began - job.received), 1),  # queued behind another render
+                "idle_ms": None if job.after_s is None else round(1000 * job.after_s, 1),  # the worker, before it
                 "render_ms": round(1000 * render_s, 1),
                 "march_ms": round(1000 * stats["march_s"], 1),
                 "shade_ms": round(1000 * stats["shade_s"], 1),

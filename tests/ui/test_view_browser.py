@@ -294,8 +294,14 @@ def test_the_benchmark_measures_both_scenes():
     """bench/view.py's table: a latency and a frame rate per scene (no time asserted: the machine is shared)."""
     from bench import view as bench_view
 
-    (table,) = bench_view.run(quick=True, log=lambda *a: None, trials=2, seconds=1.0)
+    table, where = bench_view.run(quick=True, log=lambda *a: None, trials=2, seconds=1.0, own_process=False)
     assert [row["scene"] for row in table.rows] == ["eggcrate", "torus"]
     for row in table.rows:
         assert row["slider_ms"] > 0 and row["slider_render_ms"] > 0 and row["fps"] > 0, row
         assert row["preview"] == "256²" and row["goal"] in ("yes", "no") and "cores" in row["load"]
+    # where the time went: the server's own figures and the page's, for a slider step and a drag of each scene
+    assert [(row["scene"], row["input"]) for row in where.rows] == [
+        (scene, kind) for scene in ("eggcrate", "torus") for kind in ("slider", "orbit")
+    ]
+    for row in where.rows:
+        assert row["march_ms"] > 0 and row["encode_ms"] > 0 and row["cpu_ms"] > 0 and row["page_ms"] >= 0, row
