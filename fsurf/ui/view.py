@@ -808,6 +808,7 @@ class View:
                 "encode_ms": round(1000 * encode_s, 1),
                 "server_ms": round(1000 * (time.perf_counter() - job.received), 1),
                 "cpu_ms": round(1000 * (time.process_time() - cpu_began), 1),  # the whole process's, every thread
+                "method": scene.method,  # a preview's may differ from the scene's (PREVIEW_METHOD)
                 "solver": stats.get("solver", ""),
                 "camera": orbit_of(scene.camera),
             }

@@ -11,10 +11,12 @@ import json
 import math
 import os
 import socket
+import tempfile
 import threading
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,6 +160,67 @@ def test_a_preview_is_small_and_plain(client, tmp_path):
     assert (header["width"], header["height"]) == (256, 192)
     expected = cli_render(script, tmp_path / "p.png", camera=CAMERA, size=(256, 192), aa=1)
     assert same_image(png_pixels(png), expected)
+
+
+def test_a_preview_marches_robust_and_the_full_image_the_scenes_method(client, tmp_path):
+    script = "sin(x) sin(y) sin(z) = -0.1\nbounds -5:5\nsize 64x48"
+    header, png = client.render(script, camera=CAMERA, quality="preview")
+    assert header["method"] == "robust" and header["solver"].startswith("marching")
+    expected = cli_render(script + "\nmethod robust\nset skip_empty=0", tmp_path / "r.png", camera=CAMERA)
+    assert same_image(png_pixels(png), expected)
+    assert client.render(script, camera=CAMERA, quality="full")[0]["method"] == "certified"
+    # a scene that names its method keeps it in previews too
+    assert client.render(script + "\nmethod monotone", camera=CAMERA, quality="preview")[0]["method"] == "monotone"
+
+
+def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch):
+    """After a script's first preview, a new parameter value or camera renders with the same parsed scene and code."""
+    from numba.core.dispatcher import Dispatcher
+
+    from fsurf.kernels import cache
+
+    script = "a := -0.1\nsin(x) sin(y) sin(z) = a\nbounds -5:5\nsize 64x48"
+    assert client.render(script, camera=CAMERA, params={"a": -0.1}, quality="preview")[0]["type"] == "image"
+    calls = []
+
+    def counting(name, function):
+        return lambda *args, **kw: calls.append(name) or function(*args, **kw)
+
+    monkeypatch.setattr(viewer, "parse_script", counting("parse", viewer.parse_script))
+    monkeypatch.setattr(viewer, "parse", counting("parse", viewer.parse))
+    monkeypatch.setattr(cache, "_import", counting("kernel", cache._import))  # generated code, loaded or compiled
+    monkeypatch.setattr(Dispatcher, "compile", counting("numba", Dispatcher.compile))  # a new specialisation
+    for step, value in enumerate((-0.05, 0.0, 0.05)):
+        camera = {**CAMERA, "theta": CAMERA["theta"] + 7 * step}
+        header, _ = client.render(script, camera=camera, params={"a": value}, quality="preview")
+        assert header["type"] == "image" and header["camera"]["theta"] == camera["theta"]
+    assert calls == []
+
+
+def test_page_pngs_have_openimageios_pixels():
+    """The page's PNGs (stored, quantised through a table) decode to what fsurf.image.encode writes, bit for bit."""
+    import OpenImageIO as oiio
+
+    from fsurf import image
+
+    rng = np.random.default_rng(7)
+    rgba = rng.uniform(-0.1, 1.2, (24, 40, 4)).astype(np.float32)
+    rgba[0, :4] = [[np.nan, -0.0, 1.0, 0.5], [0.2, 0.3, 0.4, 0.0], [np.inf, 0.5, -np.inf, 1.0], [0.1, 0.2, 0.3, 1.0]]
+    table, thresholds = viewer._levels()
+    edges = np.concatenate([thresholds[:255], thresholds[:255] - 1]).view(np.float32)  # each level's first float
+    rgba[1:, :, :3].flat[: edges.size] = edges  # and the float just below it
+    rgba[1:, :, 3] = np.maximum(rgba[1:, :, 3], 1.0)
+    assert np.array_equal(viewer.display_pixels(rgba), image.file_pixels("png", rgba)[0])
+
+    def decoded(data: bytes, folder) -> np.ndarray:
+        path = folder / "image.png"
+        path.write_bytes(data)
+        return oiio.ImageBuf(str(path)).get_pixels(oiio.UINT8)
+
+    with tempfile.TemporaryDirectory() as folder:
+        ours = decoded(viewer.page_png(rgba), Path(folder))
+        theirs = decoded(image.encode(rgba, ".png"), Path(folder))
+    assert np.array_equal(ours, theirs)
 
 
 def test_errors_are_located_with_the_caret(client):
