@@ -63,9 +63,7 @@ from fsurf.scene import Scene
 
 HOST = "127.0.0.1"  # loopback only: the page renders whatever script it is sent
 PREVIEW_SIDE = 256  # a preview's longer side, in pixels
-# zlib level of the PNGs sent to the page (page_png): stored, as they only cross the loopback (a 512² full
-# image at level 1 took 57 ms more, to save 0.8 MB)
-PNG_LEVEL = 0
+PNG_LEVEL = 0  # zlib level of the PNGs sent to the page (page_png): stored, as they only cross the loopback
 # what a preview marches with instead of the scene's method. certified (never misses a first root) took a
 # sixth more CPU than robust for the eggcrate's 256² preview (133 against 114 ms, loaded 2-core machine; the
 # same pixels); robust can miss a surface thinner than its step, but a preview only shows while input moves,
@@ -351,20 +349,23 @@ _PNG_COLOUR = (
     (b"gAMA", struct.pack(">I", 45455)),
     (b"cHRM", struct.pack(">8I", 31270, 32900, 64000, 33000, 30000, 60000, 15000, 6000)),
 )
-_LEVEL_SHIFT = 12  # float32 bit patterns per bucket of the quantising table: at most one level starts in each
 
 
 def page_png(rgba, level: int = 0) -> bytes:
-    """A render as PNG bytes with the pixels `fsurf.image.encode` writes, in a small part of its time.
+    """A render as PNG bytes with the pixels `fsurf.image.encode` writes, in about half its time.
 
     The page shows these, and tests compare them with `fsurf render`'s PNGs
-    pixel for pixel, so the pixels are OpenImageIO's (sRGB, straight alpha,
-    8 bits) and only the container is written here, rows unfiltered: at
-    level 0 stored as they are (a 256² preview in 7 ms against OpenImageIO's
-    19 ms at its level 0, on the loaded 2-core machine; the bytes only cross
-    the loopback). Saves still go through `Render.save` (metadata, EXR channels).
+    pixel for pixel, so the pixels are fsurf.image's (sRGB, straight alpha,
+    8 bits) and only the container is written here, rows unfiltered, at
+    level 0 stored as they are: the bytes only cross the loopback. A 256²
+    preview took 11 ms of CPU, against 20 for OpenImageIO at its level 0 and
+    24 at level 1 (a 512² image 66, 82 and 95; medians of 21, loaded 2-core
+    machine); the sRGB conversion, 10 of the 11, is fsurf.image's. Saves
+    still go through `Render.save` (metadata, EXR channels).
     """
-    pixels = display_pixels(rgba)
+    from fsurf.image import file_pixels
+
+    pixels, _ = file_pixels("png", rgba)  # sRGB, straight alpha, 8 bits: (H, W, 4)
     height, width, channels = pixels.shape
     rows = np.zeros((height, 1 + width * channels), np.uint8)  # each row: filter type 0 (None), its bytes
     rows[:, 1:] = pixels.reshape(height, width * channels)
@@ -377,57 +378,6 @@ def page_png(rgba, level: int = 0) -> bytes:
     parts += [chunk(tag, data) for tag, data in _PNG_COLOUR]
     parts += [chunk(b"IDAT", zlib.compress(rows.tobytes(), level)), chunk(b"IEND", b"")]
     return b"".join(parts)
-
-
-def display_pixels(rgba):
-    """(H, W, 4) premultiplied linear → 8-bit straight sRGB RGBA, equal to what fsurf.image writes to a PNG.
-
-    sRGB's power curve is the costly part of fsurf.image's conversion; here a
-    table indexed by each float's bit pattern gives the level, and one
-    comparison with the next level's threshold makes it exact (`_levels`).
-    """
-    rgba = np.asarray(rgba, dtype=np.float32)
-    alpha = np.clip(rgba[..., 3:], 0.0, 1.0)
-    colour = rgba[..., :3] / np.where(alpha > 0, alpha, np.float32(1))
-    colour = np.where(alpha > 0, colour, np.float32(0))
-    np.nan_to_num(colour, copy=False)
-    np.clip(colour, 0.0, 1.0, out=colour)
-    colour += np.float32(0)  # -0.0 → 0.0: its bit pattern is no index
-    table, thresholds = _levels()
-    bits = colour.view(np.uint32)
-    level = table[bits >> _LEVEL_SHIFT]
-    level += bits >= thresholds[level]
-    out = np.empty(rgba.shape, np.uint8)
-    out[..., :3] = level
-    out[..., 3:] = np.floor(alpha * 255 + np.float32(0.5)).astype(np.uint8)
-    return out
-
-
-@functools.cache
-def _levels():
-    """(table, thresholds): the 8-bit level at the start of each bucket of float32 bit patterns in [0, 1], and
-    the smallest float32 of each level 1..255 (then one past every float), found by bisection on bit patterns
-    with fsurf.image's own conversion, so they agree wherever that conversion rises with its input."""
-    from fsurf.image import file_pixels
-
-    def levels_of(values):
-        pixels = np.zeros((1, values.size, 4), np.float32)
-        pixels[0, :, 0], pixels[0, :, 3] = values, 1.0
-        return file_pixels("png", pixels)[0][0, :, 0].astype(np.int64)
-
-    wanted = np.arange(1, 256)
-    low = np.zeros(255, np.uint32)  # below level k
-    high = np.full(255, np.float32(1).view(np.uint32), np.uint32)  # at level k or above
-    while np.any(high - low > 1):
-        middle = low + (high - low) // 2
-        above = levels_of(middle.view(np.float32)) >= wanted
-        high, low = np.where(above, middle, high), np.where(above, low, middle)
-    starts = np.arange((int(np.float32(1).view(np.uint32)) >> _LEVEL_SHIFT) + 1, dtype=np.uint32) << _LEVEL_SHIFT
-    if np.bincount(high >> _LEVEL_SHIFT).max() > 1:
-        raise AssertionError("two 8-bit levels start in one bucket of the quantising table")
-    table = np.searchsorted(high, starts, side="right").astype(np.uint8)
-    thresholds = np.append(high, np.uint32(0xFFFFFFFF))
-    return table, thresholds
 
 
 # --- meshes --------------------------------------------------

@@ -197,8 +197,8 @@ def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch
     assert calls == []
 
 
-def test_page_pngs_have_openimageios_pixels():
-    """The page's PNGs (stored, quantised through a table) decode to what fsurf.image.encode writes, bit for bit."""
+def test_page_pngs_have_the_pixels_fsurf_render_writes():
+    """The page's PNGs (written by fsurf view, stored) decode to what fsurf.image.encode writes, bit for bit."""
     import OpenImageIO as oiio
 
     from fsurf import image
@@ -206,11 +206,6 @@ def test_page_pngs_have_openimageios_pixels():
     rng = np.random.default_rng(7)
     rgba = rng.uniform(-0.1, 1.2, (24, 40, 4)).astype(np.float32)
     rgba[0, :4] = [[np.nan, -0.0, 1.0, 0.5], [0.2, 0.3, 0.4, 0.0], [np.inf, 0.5, -np.inf, 1.0], [0.1, 0.2, 0.3, 1.0]]
-    table, thresholds = viewer._levels()
-    edges = np.concatenate([thresholds[:255], thresholds[:255] - 1]).view(np.float32)  # each level's first float
-    rgba[1:, :, :3].flat[: edges.size] = edges  # and the float just below it
-    rgba[1:, :, 3] = np.maximum(rgba[1:, :, 3], 1.0)
-    assert np.array_equal(viewer.display_pixels(rgba), image.file_pixels("png", rgba)[0])
 
     def decoded(data: bytes, folder) -> np.ndarray:
         path = folder / "image.png"
@@ -220,7 +215,7 @@ def test_page_pngs_have_openimageios_pixels():
     with tempfile.TemporaryDirectory() as folder:
         ours = decoded(viewer.page_png(rgba), Path(folder))
         theirs = decoded(image.encode(rgba, ".png"), Path(folder))
-    assert np.array_equal(ours, theirs)
+    assert ours.shape == (24, 40, 4) and np.array_equal(ours, theirs)
 
 
 def test_errors_are_located_with_the_caret(client):
