@@ -184,6 +184,10 @@ def test_a_slider_sets_its_parameter(driver, page, tmp_path):
     assert float(box.get_attribute("value")) == pytest.approx(state["params"]["r"])
     png = assert_page_draws_what_fsurf_render_writes(driver, tmp_path, SPHERE, state)
     assert not same_image(png_pixels(png), cli_render(SPHERE, tmp_path / "r2.png"))
+    # the full image was asked for only once the newest preview was on screen (not while the page decoded it)
+    *_, preview, full = driver.execute_script("return window.fsurfView.log")
+    assert (preview["quality"], full["quality"]) == ("preview", "full") and full["id"] == preview["id"] + 1
+    assert full["sentAt"] >= preview["shownAt"]
 
 
 def test_errors_show_in_the_editor_with_the_caret(driver, page):

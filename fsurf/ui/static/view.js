@@ -45,6 +45,7 @@
   const saves = new Set(); // ids of the save requests not yet answered
   let socket = null;
   let restTimer = null;
+  let fullWanted = false; // input has rested: the full image follows the newest preview
   let typingTimer = null;
   let addressTimer = null;
   let drag = null;
@@ -124,12 +125,22 @@
   // Something the image depends on changed: a preview now, the full image once input rests.
   function changed(inputAt) {
     requestRender("preview", inputAt);
+    fullWanted = false;
     clearTimeout(restTimer);
     restTimer = setTimeout(() => {
       restTimer = null;
-      requestRender("full");
+      fullWanted = true;
+      fullWhenShown();
     }, REST_MS);
     updateAddress();
+  }
+
+  // The full image is asked for once input rests and the newest preview is on screen (or answered otherwise):
+  // asked sooner, its render takes both cores while the page decodes and draws that preview.
+  function fullWhenShown() {
+    if (!fullWanted || state.sent[state.lastRenderId]) return;
+    fullWanted = false;
+    requestRender("full");
   }
 
   function onText(message) {
@@ -137,7 +148,7 @@
     if (message.type === "scene") return onScene(message);
     if (message.type === "error") return onError(message);
     if (message.type === "picked") return onPicked(message);
-    if (message.type === "cancelled") return;
+    if (message.type === "cancelled") return onCancelled(message);
   }
 
   function onHello(hello) {
@@ -183,10 +194,15 @@
     settle(message.id);
   }
 
+  function onCancelled(message) {
+    if (state.sent[message.id]) settle(message.id);
+  }
+
   function settle(id) {
     delete state.sent[id];
     if (!Object.keys(state.sent).some((k) => Number(k) > id)) document.body.classList.remove("busy");
     for (const k of Object.keys(state.sent)) if (Number(k) < id) delete state.sent[k];
+    fullWhenShown();
   }
 
   function onBinary(buffer) {
@@ -210,7 +226,7 @@
       await decoded.decode();
     } catch {
       URL.revokeObjectURL(url);
-      return;
+      return settle(header.id); // not shown; the full image may still follow
     }
     if (header.id <= state.shownId) return URL.revokeObjectURL(url); // a newer one got there first
     const decodedAt = performance.now();
@@ -440,6 +456,7 @@
   const settled = () =>
     !typingTimer &&
     !restTimer &&
+    !fullWanted &&
     !addressTimer &&
     state.lastRenderId > 0 &&
     ((state.shownId === state.lastRenderId && state.shown.quality === "full") || state.errorId === state.lastRenderId);
