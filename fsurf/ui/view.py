@@ -618,8 +618,8 @@ class View:
             ) as server:
                 self.sockets = list(server.sockets)
                 self.port = self.sockets[0].getsockname()[1]
-                # the start-up render: preview-sized, with the scene's own method, so both it and the
-                # previews' kernels are compiled while the browser opens
+                # the start-up render: preview-sized, with the scene's own method and the previews', so
+                # what both need is compiled while the browser opens
                 self.renderer.submit(Job(Request("render", 0, self.script, quality="start"), _Nobody(self)))
                 if ready is not None:
                     ready(self)
@@ -734,6 +734,10 @@ class View:
             start = time.perf_counter()
             result = render_scene(scene, progress=check)
             render_s = time.perf_counter() - start
+            if request.quality == "start":  # and as previews march it, so both are compiled before the page asks
+                preview = view_scene(parsed.scene, dataclasses.replace(request, quality="preview"), self.limits)
+                if preview.method != scene.method:
+                    render_scene(preview, progress=check)
             if request.kind == "save":
                 self._save_image(job, result)
                 return

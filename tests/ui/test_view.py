@@ -434,7 +434,10 @@ def test_the_script_compiles_before_the_page_asks(monkeypatch):
         deadline = time.time() + 300
         while v.renderer.done < 1 and time.time() < deadline:
             time.sleep(0.05)
-        assert [s.equation.text for s in rendered] == ["x^2 + y^2 + z^2 = 3.0625"] and not v.pages
+        # with the scene's method (the full images') and the previews' (PREVIEW_METHOD)
+        marched = [(s.equation.text, s.method) for s in rendered]
+        assert marched == [("x^2 + y^2 + z^2 = 3.0625", "certified"), ("x^2 + y^2 + z^2 = 3.0625", "robust")]
+        assert not v.pages
 
 
 class FakePage:
