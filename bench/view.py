@@ -1,6 +1,6 @@
 """fsurf view in a real browser: a slider step to its preview on the page, and frames per second while orbiting.
 
-`python -m bench.view [--quick] [--in-process]`. The server is `fsurf
+`python -m bench.view [--quick] [--in-process] [--server]`. The server is `fsurf
 view --no-browser` in a process of its own, as a user runs it (with
 --in-process, and in the tests: fsurf.ui.view.running in a thread of this
 one, beside Selenium's client); headless Chromium (bench.browser) loads the page
@@ -23,6 +23,8 @@ the second table says where a preview's time went: the server's own
 figures (march, shading, PNG, the CPU seconds its process spent per
 frame, every thread) and the page's (the socket, decoding and drawing),
 and the CPU the server and the browser used per second of the drag.
+With --server, only the server's work per preview frame, without a
+browser: CPU and wall time per frame.
 """
 
 from __future__ import annotations
@@ -283,13 +285,71 @@ def run(
     return [Table(title, columns, rows, notes), Table(split_title, parts, splits, where_notes)]
 
 
+def server_frames(frames: int = 20, log=print) -> list[Table]:
+    """The server's work for one preview frame, without a browser: view_scene, render_scene and the PNG, as the
+    worker does them for an orbiting camera and a moving parameter; CPU time (this process, every thread) and
+    wall time per frame, medians after three warm frames."""
+    from pathlib import Path
+
+    from fsurf.render import render_scene
+
+    columns = [
+        Column("scene", "scene"),
+        Column("method", "preview method"),
+        Column("cpu_ms", "CPU ms/frame", ".0f"),
+        Column("wall_ms", "wall ms/frame", ".0f"),
+        Column("png_ms", "PNG CPU ms", ".1f"),
+        Column("load", "load (1 min)"),
+    ]
+    distances = {"eggcrate": 20.0, "torus": 6.0}
+    rows = []
+    for name, template in SCENES.items():
+        before = load()
+        text = template.format(n=SIZE)
+        parsed = viewer.parse_script(text, Path.cwd(), False)
+        value = parsed.scene.env.parameters[PARAMETER[name]]
+        cpu, wall, png = [], [], []
+        log(f"{name}: {frames} preview frames on the server alone")
+        for step in range(frames + 3):
+            camera = {"theta": 25.0 + 3 * step, "phi": -30.0, "distance": distances[name], "look_at": (0.0, 0.0, 0.0)}
+            request = viewer.Request(
+                "render", step, text, {**camera, "fov": 40.0}, {PARAMETER[name]: value + 0.001 * step}, "preview"
+            )
+            cpu_start, start = time.process_time(), time.perf_counter()
+            scene = viewer.view_scene(parsed.scene, request, viewer.Limits())
+            result = render_scene(scene)
+            encoding = time.process_time()
+            viewer.page_png(result.rgba, viewer.PNG_LEVEL)
+            if step >= 3:
+                png.append(1000 * (time.process_time() - encoding))
+                cpu.append(1000 * (time.process_time() - cpu_start))
+                wall.append(1000 * (time.perf_counter() - start))
+        rows.append(
+            {
+                "scene": name,
+                "method": scene.method,
+                "cpu_ms": statistics.median(cpu),
+                "wall_ms": statistics.median(wall),
+                "png_ms": statistics.median(png),
+                "load": f"{before} → {load()}",
+            }
+        )
+    notes = [f"{frames} frames of {viewer.PREVIEW_SIDE}² per scene, each of a new camera and parameter value."]
+    return [Table("fsurf view's server alone: one preview frame", columns, rows, notes)]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.view", description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps and a shorter drag")
     parser.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     parser.add_argument("--in-process", action="store_true", help="serve from a thread of this process")
+    parser.add_argument("--server", action="store_true", help="only the server's work per preview frame, no browser")
     args = parser.parse_args(argv)
-    tables = run(quick=args.quick, log=lambda *a: print(*a, file=sys.stderr), own_process=not args.in_process)
+    say = lambda *a: print(*a, file=sys.stderr)  # noqa: E731
+    if args.server:
+        tables = server_frames(frames=8 if args.quick else 20, log=say)
+    else:
+        tables = run(quick=args.quick, log=say, own_process=not args.in_process)
     for table in tables:
         print(markdown(table) if args.markdown else text(table))
     return 0

@@ -685,3 +685,12 @@ def test_fsurf_view_says_when_its_port_is_taken(tmp_path):
             timeout=120,
         )
     assert r.returncode == 2 and f"cannot serve on 127.0.0.1:{port}" in r.stderr, r.stderr
+
+
+def test_the_benchmarks_server_frames():
+    """`python -m bench.view --server`: the server's CPU and wall time per preview frame, without a browser."""
+    from bench import view as bench_view
+
+    (table,) = bench_view.server_frames(frames=1, log=lambda *a: None)
+    assert [(row["scene"], row["method"]) for row in table.rows] == [("eggcrate", "robust"), ("torus", "robust")]
+    assert all(row["cpu_ms"] > 0 and row["wall_ms"] > 0 and row["png_ms"] > 0 for row in table.rows)
