@@ -12,10 +12,11 @@ Renders run on one worker thread (numba's parallel kernels already use
 every core, and must not be entered by two threads at once): each page's
 newest request replaces the ones still waiting, and a running full-size
 render is cancelled, through `render_scene`'s progress callback, when a
-newer request arrives. Previews (at most PREVIEW_SIDE pixels a side, aa 1)
-are let finish, so a drag streams frames at the speed renders take, each
-of the newest camera. Kernels never recompile for a camera or parameter
-change: parameters are runtime values.
+newer request arrives. Previews (at most PREVIEW_SIDE pixels a side, aa 1,
+a certified scene's marched with robust: PREVIEW_METHOD) are let finish, so
+a drag streams frames at the speed renders take, each of the newest camera.
+Kernels never recompile for a camera or parameter change: parameters are
+runtime values, and the parsed scene is kept per script.
 
 Safe by default: it binds 127.0.0.1 only and every request needs the
 random token of its address (403 otherwise, as Jupyter does); fourier()
