@@ -12,10 +12,11 @@ Renders run on one worker thread (numba's parallel kernels already use
 every core, and must not be entered by two threads at once): each page's
 newest request replaces the ones still waiting, and a running full-size
 render is cancelled, through `render_scene`'s progress callback, when a
-newer request arrives. Previews (at most PREVIEW_SIDE pixels a side, aa 1)
-are let finish, so a drag streams frames at the speed renders take, each
-of the newest camera. Kernels never recompile for a camera or parameter
-change: parameters are runtime values.
+newer request arrives. Previews (at most PREVIEW_SIDE pixels a side, aa 1,
+a certified scene's marched with robust: PREVIEW_METHOD) are let finish, so
+a drag streams frames at the speed renders take, each of the newest camera.
+Kernels never recompile for a camera or parameter change: parameters are
+runtime values, and the parsed scene is kept per script.
 
 Safe by default: it binds 127.0.0.1 only and every request needs the
 random token of its address (403 otherwise, as Jupyter does); fourier()
@@ -46,11 +47,14 @@ import threading
 import time
 import traceback
 import urllib.parse
+import zlib
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+
+import numpy as np
 
 from fsurf.camera import Orbit, rays
 from fsurf.errors import FsurfError
@@ -60,9 +64,14 @@ from fsurf.scene import Scene
 
 HOST = "127.0.0.1"  # loopback only: the page renders whatever script it is sent
 PREVIEW_SIDE = 256  # a preview's longer side, in pixels
-# zlib levels of the PNGs sent to the page: previews stored (they only cross the loopback), full images
-# quickly compressed (a third of the default's time for 25% more bytes; see fsurf.image.encode)
-PNG_LEVEL = {"preview": 0, "full": 1}
+PNG_LEVEL = 0  # zlib level of the PNGs sent to the page (page_png): stored, as they only cross the loopback
+# what a preview marches with instead of the scene's method. certified (never misses a first root) took a
+# sixth more CPU than robust for the eggcrate's 256² preview (133 against 114 ms, loaded 2-core machine; the
+# same pixels); robust can miss a surface thinner than its step, but a preview only shows while input moves,
+# and the full image that follows at rest is marched with the scene's own method. Empty-space skipping is
+# left off: it saved 4 ms there, and it would compile an interval kernel for each new equation.
+PREVIEW_METHOD = {"certified": "robust"}
+PREVIEW_SWITCHES = {"skip_empty": 0}
 PARSED_SCRIPTS = 16  # scripts whose parsed scenes are kept, newest first
 PICKABLE = 4  # renders per page whose depth is kept for double-click (8 bytes a pixel)
 DEFAULT_SCRIPT = "# the egg crate: drag to orbit, wheel to zoom, slide a\na := -0.1\nsin(x) sin(y) sin(z) = a\n"
@@ -119,7 +128,7 @@ class Request:
     script: str = ""
     camera: dict | None = None  # theta, phi, distance, look_at, fov: the orbit camera; None: the script's camera
     params: dict = field(default_factory=dict)  # parameter name → value, overriding the script's
-    quality: str = "full"  # preview or full
+    quality: str = "full"  # preview or full (the page's); start: the start-up render, preview-sized
     format: str = "png"  # what a save writes: png, exr, or a mesh type (.stl ...)
     resolution: int | None = None  # a mesh's cells along the box's longest side
     u: float = 0.5  # a pick's place in the image, 0..1 from the left and from the top
@@ -311,10 +320,13 @@ def view_scene(base: Scene, request: Request, limits: Limits) -> Scene:
         scene = dataclasses.replace(scene, camera=orbit)
     if request.format not in MESH_TYPES:  # a mesh has no pixels
         check_limits(scene, limits)
-    if request.kind == "render" and request.quality == "preview":
+    if request.kind == "render" and request.quality in ("preview", "start"):
         scale = min(1.0, PREVIEW_SIDE / max(scene.width, scene.height))
         width, height = (max(1, round(n * scale)) for n in (scene.width, scene.height))
         scene = dataclasses.replace(scene, width=width, height=height, aa=1)
+        if request.quality == "preview" and scene.method in PREVIEW_METHOD:
+            settings = {**scene.settings, **PREVIEW_SWITCHES}
+            scene = dataclasses.replace(scene, method=PREVIEW_METHOD[scene.method], settings=settings)
     return scene
 
 
@@ -328,6 +340,45 @@ def check_limits(scene: Scene, limits: Limits) -> None:
         )
     if scene.aa > limits.max_aa:
         raise FsurfError(f"aa {scene.aa} is more than fsurf view's {limits.max_aa}; lower it or use --max-aa")
+
+
+# --- the images sent to the page ----------------------------------------------------------
+
+# what OpenImageIO writes before a PNG's pixels: sRGB (intent 3), and the gAMA and cHRM chunks that go with it
+_PNG_COLOUR = (
+    (b"sRGB", b"\x03"),
+    (b"gAMA", struct.pack(">I", 45455)),
+    (b"cHRM", struct.pack(">8I", 31270, 32900, 64000, 33000, 30000, 60000, 15000, 6000)),
+)
+
+
+def page_png(rgba, level: int = 0) -> bytes:
+    """A render as PNG bytes with the pixels `fsurf.image.encode` writes, in about half its time.
+
+    The page shows these, and tests compare them with `fsurf render`'s PNGs
+    pixel for pixel, so the pixels are fsurf.image's (sRGB, straight alpha,
+    8 bits) and only the container is written here, rows unfiltered, at
+    level 0 stored as they are: the bytes only cross the loopback. A 256²
+    preview took 11 ms of CPU, against 20 for OpenImageIO at its level 0 and
+    24 at level 1 (a 512² image 66, 82 and 95; medians of 21, loaded 2-core
+    machine); the sRGB conversion, 10 of the 11, is fsurf.image's. Saves
+    still go through `Render.save` (metadata, EXR channels).
+    """
+    from fsurf.image import file_pixels
+
+    pixels, _ = file_pixels("png", rgba)  # sRGB, straight alpha, 8 bits: (H, W, 4)
+    height, width, channels = pixels.shape
+    rows = np.zeros((height, 1 + width * channels), np.uint8)  # each row: filter type 0 (None), its bytes
+    rows[:, 1:] = pixels.reshape(height, width * channels)
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 6, 0, 0, 0)  # 8-bit RGBA
+    parts = [b"\x89PNG\r\n\x1a\n", chunk(b"IHDR", header)]
+    parts += [chunk(tag, data) for tag, data in _PNG_COLOUR]
+    parts += [chunk(b"IDAT", zlib.compress(rows.tobytes(), level)), chunk(b"IEND", b"")]
+    return b"".join(parts)
 
 
 # --- meshes --------------------------------------------------
@@ -351,6 +402,7 @@ class Job:
     page: Page
     received: float = field(default_factory=time.perf_counter)
     cancelled: bool = False
+    after_s: float | None = None  # seconds from the worker's previous job's end to taking this one (the benchmark)
 
     @property
     def slot(self) -> tuple:
@@ -373,6 +425,7 @@ class Renderer:
         self._waiting: OrderedDict[tuple, Job] = OrderedDict()
         self._running: Job | None = None
         self._stopped = False
+        self._ended: float | None = None
         self.done = self.dropped = self.cancelled = 0  # counts, for tests and the benchmark
         self._thread = threading.Thread(target=self._work, name="fsurf-view-render", daemon=True)
         self._thread.start()
@@ -437,6 +490,8 @@ class Renderer:
                     return
                 _, job = self._waiting.popitem(last=False)
                 self._running = job
+                if self._ended is not None:
+                    job.after_s = time.perf_counter() - self._ended
             check = self._checker(job)
             try:
                 self._run(job, check)
@@ -448,6 +503,7 @@ class Renderer:
             finally:
                 with self._lock:
                     self._running = None
+                    self._ended = time.perf_counter()
                     self.done += 1
 
 
@@ -563,7 +619,9 @@ class View:
             ) as server:
                 self.sockets = list(server.sockets)
                 self.port = self.sockets[0].getsockname()[1]
-                self.renderer.submit(Job(Request("render", 0, self.script, quality="preview"), _Nobody(self)))
+                # the start-up render: preview-sized, with the scene's own method and the previews', so
+                # what both need is compiled while the browser opens
+                self.renderer.submit(Job(Request("render", 0, self.script, quality="start"), _Nobody(self)))
                 if ready is not None:
                     ready(self)
                 await (stop if stop is not None else asyncio.get_running_loop().create_future())
@@ -663,6 +721,7 @@ class View:
         from fsurf.render import render_scene
 
         request, page = job.request, job.page
+        began, cpu_began = time.perf_counter(), time.process_time()
         try:
             parsed = self.parsed(request.script)
             if page.info_sent != request.script:
@@ -676,25 +735,35 @@ class View:
             start = time.perf_counter()
             result = render_scene(scene, progress=check)
             render_s = time.perf_counter() - start
+            if request.quality == "start":  # and as previews march it, so both are compiled before the page asks
+                preview = view_scene(parsed.scene, dataclasses.replace(request, quality="preview"), self.limits)
+                if preview.method != scene.method:
+                    render_scene(preview, progress=check)
             if request.kind == "save":
                 self._save_image(job, result)
                 return
             if job.cancelled:  # during its last chunk
                 raise Stale
-            from fsurf import image
-
-            png = image.encode(result.rgba, ".png", png_level=PNG_LEVEL[request.quality])
+            encoding = time.perf_counter()
+            png = page_png(result.rgba, PNG_LEVEL)
+            encode_s = time.perf_counter() - encoding
             page.keep_for_picking(request.id, result)
             stats = result.stats
-            header = {
+            header = {  # times for the benchmark: where a frame's time went on the server
                 "type": "image",
                 "id": request.id,
                 "quality": request.quality,
                 "width": scene.width,
                 "height": scene.height,
+                "wait_ms": round(1000 * (began - job.received), 1),  # queued behind another render
+                "idle_ms": None if job.after_s is None else round(1000 * job.after_s, 1),  # the worker, before it
                 "render_ms": round(1000 * render_s, 1),
-                "server_ms": round(1000 * (time.perf_counter() - job.received), 1),
                 "march_ms": round(1000 * stats["march_s"], 1),
+                "shade_ms": round(1000 * stats["shade_s"], 1),
+                "encode_ms": round(1000 * encode_s, 1),
+                "server_ms": round(1000 * (time.perf_counter() - job.received), 1),
+                "cpu_ms": round(1000 * (time.process_time() - cpu_began), 1),  # the whole process's, every thread
+                "method": scene.method,  # a preview's may differ from the scene's (PREVIEW_METHOD)
                 "solver": stats.get("solver", ""),
                 "camera": orbit_of(scene.camera),
             }
