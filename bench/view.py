@@ -319,7 +319,7 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
             scene = viewer.view_scene(parsed.scene, request, viewer.Limits())
             result = render_scene(scene)
             encoding = time.process_time()
-            viewer.page_png(result.rgba, viewer.PNG_LEVEL)
+            viewer.page_png(result.rgba)
             if step >= 3:
                 png.append(1000 * (time.process_time() - encoding))
                 cpu.append(1000 * (time.process_time() - cpu_start))

@@ -47,14 +47,11 @@ import threading
 import time
 import traceback
 import urllib.parse
-import zlib
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-
-import numpy as np
 
 from fsurf.camera import Orbit, rays
 from fsurf.errors import FsurfError
@@ -64,7 +61,7 @@ from fsurf.scene import Scene
 
 HOST = "127.0.0.1"  # loopback only: the page renders whatever script it is sent
 PREVIEW_SIDE = 256  # a preview's longer side, in pixels
-PNG_LEVEL = 0  # zlib level of the PNGs sent to the page (page_png): stored, as they only cross the loopback
+PNG_LEVEL = 0  # zlib level of the PNGs sent to the page (page_png)
 # what a preview marches with instead of the scene's method. certified (never misses a first root) took a
 # sixth more CPU than robust for the eggcrate's 256² preview (133 against 114 ms, loaded 2-core machine; the
 # same pixels); robust can miss a surface thinner than its step, but a preview only shows while input moves,
@@ -344,41 +341,18 @@ def check_limits(scene: Scene, limits: Limits) -> None:
 
 # --- the images sent to the page ----------------------------------------------------------
 
-# what OpenImageIO writes before a PNG's pixels: sRGB (intent 3), and the gAMA and cHRM chunks that go with it
-_PNG_COLOUR = (
-    (b"sRGB", b"\x03"),
-    (b"gAMA", struct.pack(">I", 45455)),
-    (b"cHRM", struct.pack(">8I", 31270, 32900, 64000, 33000, 30000, 60000, 15000, 6000)),
-)
 
+def page_png(rgba) -> bytes:
+    """A render as the PNG bytes the page shows: OpenImageIO's, as `fsurf render` writes them, stored.
 
-def page_png(rgba, level: int = 0) -> bytes:
-    """A render as PNG bytes with the pixels `fsurf.image.encode` writes, in about half its time.
-
-    The page shows these, and tests compare them with `fsurf render`'s PNGs
-    pixel for pixel, so the pixels are fsurf.image's (sRGB, straight alpha,
-    8 bits) and only the container is written here, rows unfiltered, at
-    level 0 stored as they are: the bytes only cross the loopback. A 256²
-    preview took 11 ms of CPU, against 20 for OpenImageIO at its level 0 and
-    24 at level 1 (a 512² image 66, 82 and 95; medians of 21, loaded 2-core
-    machine); the sRGB conversion, 10 of the 11, is fsurf.image's. Saves
-    still go through `Render.save` (metadata, EXR channels).
+    Stored (zlib level 0), as the bytes only cross the loopback: a 256²
+    preview's PNG took 20 ms of CPU so, against 24 at level 1 (loaded 2-core
+    machine). A hand-written PNG container saved 9 ms more, 5% of a preview,
+    which is not worth writing our own image code for.
     """
-    from fsurf.image import file_pixels
+    from fsurf import image
 
-    pixels, _ = file_pixels("png", rgba)  # sRGB, straight alpha, 8 bits: (H, W, 4)
-    height, width, channels = pixels.shape
-    rows = np.zeros((height, 1 + width * channels), np.uint8)  # each row: filter type 0 (None), its bytes
-    rows[:, 1:] = pixels.reshape(height, width * channels)
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
-
-    header = struct.pack(">IIBBBBB", width, height, 8, 6, 0, 0, 0)  # 8-bit RGBA
-    parts = [b"\x89PNG\r\n\x1a\n", chunk(b"IHDR", header)]
-    parts += [chunk(tag, data) for tag, data in _PNG_COLOUR]
-    parts += [chunk(b"IDAT", zlib.compress(rows.tobytes(), level)), chunk(b"IEND", b"")]
-    return b"".join(parts)
+    return image.encode(rgba, ".png", png_level=PNG_LEVEL)
 
 
 # --- meshes --------------------------------------------------
@@ -745,7 +719,7 @@ class View:
             if job.cancelled:  # during its last chunk
                 raise Stale
             encoding = time.perf_counter()
-            png = page_png(result.rgba, PNG_LEVEL)
+            png = page_png(result.rgba)
             encode_s = time.perf_counter() - encoding
             page.keep_for_picking(request.id, result)
             stats = result.stats

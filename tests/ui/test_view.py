@@ -11,12 +11,10 @@ import json
 import math
 import os
 import socket
-import tempfile
 import threading
 import time
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -195,27 +193,6 @@ def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch
         header, _ = client.render(script, camera=camera, params={"a": value}, quality="preview")
         assert header["type"] == "image" and header["camera"]["theta"] == camera["theta"]
     assert calls == []
-
-
-def test_page_pngs_have_the_pixels_fsurf_render_writes():
-    """The page's PNGs (written by fsurf view, stored) decode to what fsurf.image.encode writes, bit for bit."""
-    import OpenImageIO as oiio
-
-    from fsurf import image
-
-    rng = np.random.default_rng(7)
-    rgba = rng.uniform(-0.1, 1.2, (24, 40, 4)).astype(np.float32)
-    rgba[0, :4] = [[np.nan, -0.0, 1.0, 0.5], [0.2, 0.3, 0.4, 0.0], [np.inf, 0.5, -np.inf, 1.0], [0.1, 0.2, 0.3, 1.0]]
-
-    def decoded(data: bytes, folder) -> np.ndarray:
-        path = folder / "image.png"
-        path.write_bytes(data)
-        return oiio.ImageBuf(str(path)).get_pixels(oiio.UINT8)
-
-    with tempfile.TemporaryDirectory() as folder:
-        ours = decoded(viewer.page_png(rgba), Path(folder))
-        theirs = decoded(image.encode(rgba, ".png"), Path(folder))
-    assert ours.shape == (24, 40, 4) and np.array_equal(ours, theirs)
 
 
 def test_errors_are_located_with_the_caret(client):
