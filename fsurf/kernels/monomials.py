@@ -288,6 +288,62 @@ def _ievaluate(q, off, x, y, z):
     return f, fx, fy, fz
 
 
+@_jit(inline="always")
+def ipolynomial_value(p, off, x, y, z):
+    """An interval holding F over the box x × y × z, for the table at p[off:]: `ipolynomial_eval`'s F alone.
+
+    The certified marcher's `value` kernel culls boxes by F's bounds only;
+    carrying the gradient along would cost it three times as much.
+    """
+    return _ivalue(borrowed(p), off, x, y, z)
+
+
+@_jit
+def _ivalue(q, off, x, y, z):
+    """The F part of `_ievaluate`'s Horner steps: the same operations, so the same bounds of F bit for bit."""
+    ti, tj, tk = _tops(q, off)
+    xs, ys, zs = _isteps(x, ti), _isteps(y, tj), _isteps(z, tk)
+    zero = (0.0, 0.0)
+    pos = off + 1
+    f = zero
+    last_i = -1
+    for _ in range(int(q[off])):
+        i, groups = int(q[pos]), int(q[pos + 1])
+        pos += 2
+        s = zero
+        last_j = -1
+        for _ in range(groups):
+            j, count = int(q[pos]), int(q[pos + 1])
+            pos += 2
+            t = zero
+            last_k = -1
+            for _ in range(count):
+                k, c = int(q[pos]), q[pos + 1]
+                pos += 2
+                if last_k >= 0:
+                    g = last_k - k
+                    t = imul(t, (zs[g, 0], zs[g, 1]))
+                t = iadd(t, (np.nextafter(c, -np.inf), np.nextafter(c, np.inf)))
+                last_k = k
+            if last_k > 0:
+                t = imul(t, (zs[last_k, 0], zs[last_k, 1]))
+            if last_j >= 0:
+                g = last_j - j
+                s = imul(s, (ys[g, 0], ys[g, 1]))
+            s = iadd(s, t)
+            last_j = j
+        if last_j > 0:
+            s = imul(s, (ys[last_j, 0], ys[last_j, 1]))
+        if last_i >= 0:
+            g = last_i - i
+            f = imul(f, (xs[g, 0], xs[g, 1]))
+        f = iadd(f, s)
+        last_i = i
+    if last_i > 0:
+        f = imul(f, (xs[last_i, 0], xs[last_i, 1]))
+    return f
+
+
 # ---- along a ray: the polynomial solver's coefficients ---------------------------------------
 
 

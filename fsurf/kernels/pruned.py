@@ -736,7 +736,10 @@ def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
     import sympy
 
     from fsurf.fourier import spec as fourier_spec
-    from fsurf.kernels.surface import comment
+    from fsurf.kernels.surface import comment, is_long_polynomial, numeric_terms
+
+    if is_long_polynomial(expr) and numeric_terms(expr) is not None:
+        return _table_source(expr, equation)
 
     exprs, calls = fourier_spec.extract([expr], parameters)  # the point kernel's calls, in its order
     built = NodeList(tuple(parameters), calls)
@@ -794,6 +797,55 @@ def generate_source(expr: sympy.Expr, parameters: tuple[str, ...] = (), equation
         "",
     ]
     return Generated("\n".join(lines), count, len(nodes))
+
+
+def _table_source(expr: sympy.Expr, equation: str) -> Generated:
+    """A long polynomial with numeric coefficients: both kernels read its table of monomials from p (the point
+    kernel's), so they are the same source for every such F, compiled once per machine, not once per equation.
+
+    A polynomial has no min, max or abs: no choices to learn. The slope is
+    ∇F·d from the table's interval gradient (fsurf.kernels.monomials).
+    """
+    import sympy
+
+    from fsurf.kernels import monomials
+    from fsurf.kernels.surface import comment
+
+    lines = [
+        "# fsurf pruned interval kernels: generated, do not edit.",
+        *comment("equation", equation or sympy.sstr(expr)),  # user text: only ever as comment lines
+        "# F(x, y, z): a polynomial, read from p[int(p[0])] as a table of monomials; no choices",
+        f"# inclusion functions: fsurf/kernels/inclusion.py {inclusion.SOURCE_HASH}",
+        f"# evaluator:  fsurf.kernels.monomials {monomials.SOURCE_HASH}",
+        "import math",
+        "",
+        "from numba import njit",
+        "",
+        "from fsurf.kernels.inclusion import iadd, imul",
+        "from fsurf.kernels.monomials import ipolynomial_eval, ipolynomial_value",
+        "",
+        "CHOICES = 1",
+        "",
+        "",
+        f'@njit("{VALUE_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
+        "def value(xlo, xhi, ylo, yhi, zlo, zhi, p, c, o):",
+        '    """Bounds of F over the box, by Horner\'s rule in interval arithmetic over the table."""',
+        "    f = ipolynomial_value(p, int(p[0]), (xlo, xhi), (ylo, yhi), (zlo, zhi))",
+        "    return f[0], f[1]",
+        "",
+        "",
+        f'@njit("{SLOPE_SIGNATURE}", cache=True, nogil=True, error_model="numpy")',
+        "def slope(xlo, xhi, ylo, yhi, zlo, zhi, dxlo, dxhi, dylo, dyhi, dzlo, dzhi, p, c, o):",
+        '    """Bounds of F and of ∇F·d over the box, for every direction d in the box `dx, dy, dz`."""',
+        "    f, fx, fy, fz = ipolynomial_eval(p, int(p[0]), (xlo, xhi), (ylo, yhi), (zlo, zhi))",
+        "    if not (f[0] <= 0.0 <= f[1]):",
+        "        # no root in the box (or F undefined on all of it): its derivative is not needed",
+        "        return f[0], f[1], math.nan, math.nan",
+        "    s = iadd(iadd(imul(fx, (dxlo, dxhi)), imul(fy, (dylo, dyhi))), imul(fz, (dzlo, dzhi)))",
+        "    return f[0], f[1], s[0], s[1]",
+        "",
+    ]
+    return Generated("\n".join(lines), 1, 1)
 
 
 @dataclass(frozen=True)

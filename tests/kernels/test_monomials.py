@@ -215,3 +215,37 @@ def test_the_tables_along_ray_is_within_its_stated_rounding():
             want += [0] * (degree + 1 - len(want))
             error = max(abs(sympy.Rational(float(got)) - w) for got, w in zip(c, want, strict=True))
             assert error <= table.rounding() * size, (float(error), table.rounding() * size)
+
+
+def test_every_long_numeric_polynomial_shares_one_certified_kernel():
+    """The certified marcher's pruned kernels read the table too: a new long polynomial compiles none of them,
+    and their bounds of F and of ∇F·d hold every value sampled in the box."""
+    from fsurf.kernels import pruned
+
+    first, second = (parse(polynomial(200, seed=s))[0][0] for s in (21, 22))
+    a, b = (pruned.generate_source(e.expr, (), e.text) for e in (first, second))
+    assert first.expr != second.expr and cache.digest(a.source) == cache.digest(b.source)
+    assert "ipolynomial_value" in a.source and len(a.source.splitlines()) < 50
+    kernels = pruned.compile_pruned(second.expr, (), second.text)
+    point = surface.compile_surface(second.expr, (), second.text)
+    p = point.parameter_array({})
+    c, o = np.zeros(kernels.choices, np.int8), np.zeros(kernels.choices, np.int8)
+    gen = np.random.default_rng(23)
+    straddled = 0
+    for _ in range(40):
+        lo = gen.uniform(-1.4, 1.2, 3)
+        hi = lo + gen.uniform(0, 0.3, 3)
+        d = gen.normal(size=3)
+        dlo, dhi = d - 0.05, d + 0.05
+        box = [v for pair in zip(lo, hi, strict=True) for v in pair]
+        vlo, vhi = kernels.value(*box, p, c, o)
+        flo, fhi, slo, shi = kernels.slope(*box, *(v for pair in zip(dlo, dhi, strict=True) for v in pair), p, c, o)
+        assert (vlo, vhi) == (flo, fhi)  # F's bounds: the same Horner steps with and without the gradient
+        straddled += flo <= 0.0 <= fhi
+        for xyz in gen.uniform(lo, hi, (30, 3)):
+            f, fx, fy, fz = point.surface(*xyz, p)[:4]
+            assert vlo <= f <= vhi
+            if flo <= 0.0 <= fhi:
+                for dd in gen.uniform(dlo, dhi, (3, 3)):
+                    assert slo <= fx * dd[0] + fy * dd[1] + fz * dd[2] <= shi
+    assert straddled >= 5  # the slope's bounds were tested, not only skipped
