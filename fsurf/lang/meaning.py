@@ -43,6 +43,10 @@ MEANING_SOURCES = ("lang/parse.py", "lang/words.py", "lang/statements.py", "lang
 # plain polynomial text longer than this skips the cache: fsurf.lang.plain reads it without lark
 # (10,000 terms: 0.3 s), where lark's tree alone, needed for a key, takes seconds
 LONG_PLAIN = 4000
+# so does a shorter plain polynomial of numbers with as many monomials as fsurf.lang.plain.TABLE_TERMS: its kernels
+# read a table (fsurf.kernels.monomials), so it gets no render plan, and its key would cost lark's tree for nothing
+# (0.2-0.4 s of a 200-term polynomial's first image); this many characters is the least such a text can have
+PLAIN_TABLE_CHARS = 80
 _STATEMENTS = frozenset({"equation", "definition", "save", "mesh", "animate"})  # the tree's others are settings
 
 
@@ -54,10 +58,11 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
     that fails is never recorded).
     """
     env = Env() if env is None else env
-    if len(text) > LONG_PLAIN:
+    if len(text) > PLAIN_TABLE_CHARS:
         from fsurf.lang import plain  # (sympy: it builds the equation)
 
-        if plain.equation(text, env) is not None:
+        scanned = plain.equation(text, env)
+        if scanned is not None and (len(text) > LONG_PLAIN or plain.is_table(scanned[0])):
             return _full(text, env, source)  # a long plain polynomial: its scanner beats lark's tree (no plan)
     start = env_key(env)
     try:

@@ -52,6 +52,7 @@ _TERM, _FACTOR, _OPERAND = 0, 1, 2  # the scan is at a term's start, after * or 
 _SPACE = " \t\n"
 _KEYWORDS = frozenset({*KEYWORDS, *ANIMATE_WORDS, RANGE_WORD, *MESH_WORDS, FOURIER, *CONSTANTS, *FUNCTIONS})
 _AXES = {str(c): i for i, c in enumerate(COORDINATES)}
+TABLE_TERMS = 24  # fsurf.kernels.surface.LONG_POLYNOMIAL_TERMS: a numeric polynomial with more terms is a table
 MAX_EXPONENT = 400  # decimal exponents beyond this are not worth computing exactly (the grammar's rule too)
 _DECIMAL = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?")
 
@@ -113,6 +114,13 @@ def equation(text: str, env: Env) -> tuple[Equation, int | None] | None:
     if size is None and not expr.free_symbols & set(COORDINATES):
         return None
     return Equation(expr, body, line, column), size
+
+
+def is_table(equation: Equation) -> bool:
+    """Whether the scanner's equation is a polynomial of numbers whose kernels read a table of its monomials:
+    more than TABLE_TERMS terms, no parameters (fsurf.kernels.surface.is_long_polynomial and numeric_terms)."""
+    expr = equation.expr
+    return isinstance(expr, sympy.Add) and len(expr.args) > TABLE_TERMS and expr.free_symbols <= set(COORDINATES)
 
 
 def _size(coefficients: dict) -> int:

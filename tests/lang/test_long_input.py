@@ -186,3 +186,37 @@ def test_a_long_plain_polynomial_reaches_a_scene_without_lark(monkeypatch, tmp_p
     monkeypatch.setattr(meaning, "_parser", no_lark)
     monkeypatch.setattr(grammar, "_parser", no_lark)
     assert scene_from_text(text).equation.expr == expected
+
+
+def test_a_plain_polynomial_read_from_a_table_skips_lark_however_short(monkeypatch, tmp_path):
+    """A plain polynomial of numbers with more monomials than fsurf.kernels.surface.LONG_POLYNOMIAL_TERMS gets
+    table kernels and no render plan, so the meaning cache's key (lark's tree) would cost its first image for
+    nothing: it goes to the scanner. One with fewer monomials, or with a parameter, keeps its key and its plan."""
+    from fsurf.kernels import surface
+    from fsurf.lang import grammar, meaning, plain
+    from fsurf.scene import scene_from_text
+
+    assert plain.TABLE_TERMS == surface.LONG_POLYNOMIAL_TERMS
+    monkeypatch.setenv("FSURF_CACHE_DIR", str(tmp_path))
+    asked = []
+    real = grammar._parser
+
+    def counted():
+        asked.append(1)
+        return real()
+
+    monkeypatch.setattr(meaning, "_parser", counted)
+    monkeypatch.setattr(grammar, "_parser", counted)
+    table = polynomial(200, seed=31)
+    assert len(table) < meaning.LONG_PLAIN
+    scene = scene_from_text(table)
+    assert not asked and getattr(scene.equation, "meaning", None) is None
+    expr = scene.equation.expr
+    assert surface.is_long_polynomial(expr) and surface.numeric_terms(expr) is not None
+    env = parse("a := 2")[1]  # a parameter the scanner reads from the Env
+    for text in (polynomial(6, seed=32), polynomial(200, seed=33).replace(" = 1", " + a x = 1")):
+        asked.clear()
+        scene = scene_from_text(text, env)
+        assert asked and getattr(scene.equation, "meaning", None) is not None, text[:40]
+    shortest = " + ".join(f"x^{i}" for i in range(surface.LONG_POLYNOMIAL_TERMS + 1)) + " = 1"
+    assert len(shortest) > meaning.PLAIN_TABLE_CHARS  # no text this short holds a table's worth of monomials
