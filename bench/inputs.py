@@ -80,10 +80,15 @@ if job["kind"] == "terms":
     t = time.perf_counter(); kernel = surface.compile_surface(equation.expr, equation.parameters, equation.text)
     out["load_s"] = time.perf_counter() - t
     out["cached"] = kernel.cached
-    t = time.perf_counter(); r = render(job["text"], width=job["px"], height=job["px"], bounds=job["bounds"])
-    out["render_s"] = time.perf_counter() - t
+    c, t = time.process_time(), time.perf_counter()
+    r = render(job["text"], width=job["px"], height=job["px"], bounds=job["bounds"])
+    out["render_s"], out["render_cpu_s"] = time.perf_counter() - t, time.process_time() - c
     out["solver"] = r.stats["solver"]
+    out["method"] = r.stats["method"]
+    out["compile_s"] = r.stats["compile_s"]  # the marcher's kernels (the certified marcher's interval kernels) too
     out["march_s"] = r.stats["march_s"]
+    out["interval_evals"] = r.stats.get("interval_evals_per_ray_mean", 0.0)
+    out["unproven"] = r.stats.get("unproven_fraction", 0.0)
     out["process_s"] = time.perf_counter() - start
 elif job["kind"] == "first":  # a new process to its first image, as `fsurf render` does it
     from fsurf.render import render
@@ -190,7 +195,7 @@ def terms_tables(quick: bool, log) -> list[Table]:
             r = child({"kind": "first", "text": text, "px": size, "bounds": [-1.5, 1.5]}, env)
             first.append({"terms": terms, "goal": goal, "px": f"{size}²", **r})
             log(f"  inputs: {terms} pasted terms, first image done")
-    keys = ("parse_s", "parse_cpu_s", "generate_s", "render_s")
+    keys = ("parse_s", "parse_cpu_s", "generate_s", "render_s", "render_cpu_s")
     fits = {key: slope([r["n"] for r in rows[1:]], [r[key] for r in rows[1:]]) for key in keys}
     scaling = Table(
         "Long polynomials: time against the number of monomials",
@@ -204,6 +209,11 @@ def terms_tables(quick: bool, log) -> list[Table]:
             Column("source_lines", "kernel lines", "d"),
             Column("load_s", "compile/load s", ".3f"),
             Column("render_s", f"first {px}² image s", ".2f"),
+            Column("render_cpu_s", "its CPU s", ".2f"),
+            Column("compile_s", "of it: kernels s", ".2f"),
+            Column("march_s", "of it: march s", ".2f"),
+            Column("interval_evals", "interval evals / ray", ".1f"),
+            Column("unproven", "unproven", ".3f"),
             Column("process_s", "process s", ".2f"),
             Column("solver", "solver"),
         ],
@@ -211,9 +221,10 @@ def terms_tables(quick: bool, log) -> list[Table]:
         [
             f"Fitted exponents (log-log least squares over n = 100 … 10,000; 10 is start-up): parse "
             f"{fits['parse_s']:.2f} (CPU {fits['parse_cpu_s']:.2f}), generation {fits['generate_s']:.2f}, first image "
-            f"{fits['render_s']:.2f}. "
-            "Each n in a new process with a warm cache (a long numeric polynomial's kernel is the same for all of "
-            "them: loaded, not compiled; 10 monomials is below the table's threshold and is generated code); "
+            f"{fits['render_s']:.2f} (CPU {fits['render_cpu_s']:.2f}). "
+            "Each n in a new process with a warm cache (a long numeric polynomial's kernels, the point kernel, the "
+            "polynomial solver's and the certified marcher's interval kernels, are the same for all of them: loaded, "
+            "not compiled; 10 monomials is below the table's threshold and is generated code); "
             f"the cache was warmed by a 300-monomial polynomial first, which took {cold['load_s']:.1f} s to compile "
             f"the table kernels (once per machine) and {cold['process_s']:.1f} s in all. 'first image' includes "
             "parsing again and the marcher's or solver's load."

@@ -7,6 +7,7 @@ generated code for a long polynomial with parameters must stay linear in its
 number of terms.
 """
 
+import math
 import random
 import sys
 from pathlib import Path
@@ -249,3 +250,19 @@ def test_every_long_numeric_polynomial_shares_one_certified_kernel():
                 for dd in gen.uniform(dlo, dhi, (3, 3)):
                     assert slo <= fx * dd[0] + fy * dd[1] + fz * dd[2] <= shi
     assert straddled >= 5  # the slope's bounds were tested, not only skipped
+
+
+def test_the_interval_tables_rounding_is_outward_without_nextafter():
+    """`below`/`above` bound a double at least as far out as nextafter does, and not far beyond: at every
+    scale, at powers of two, subnormals and zero; infinite and NaN ends as nextafter leaves them."""
+    values = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.0, -1.0, 0.75, 2.0**-1022, 2.0**1023]
+    values += [1.7976931348623157e308, -1.7976931348623157e308, math.inf, -math.inf]
+    gen = np.random.default_rng(3)
+    values += list(gen.normal(size=200) * 10.0 ** gen.integers(-300, 300, 200))
+    for v in values:
+        lo, hi = monomials.below(v), monomials.above(v)
+        assert lo <= np.nextafter(v, -np.inf) and hi >= np.nextafter(v, np.inf), v
+        if math.isfinite(v) and abs(v) < 1e300:
+            assert lo >= np.nextafter(np.nextafter(np.nextafter(v, -np.inf), -np.inf), -np.inf), v
+            assert hi <= np.nextafter(np.nextafter(np.nextafter(v, np.inf), np.inf), np.inf), v
+    assert math.isnan(monomials.below(math.nan)) and math.isnan(monomials.above(math.nan))
