@@ -26,6 +26,7 @@ import functools
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 from lark import Token, Tree, UnexpectedInput
@@ -43,10 +44,14 @@ MEANING_SOURCES = ("lang/parse.py", "lang/words.py", "lang/statements.py", "lang
 # plain polynomial text longer than this skips the cache: fsurf.lang.plain reads it without lark
 # (10,000 terms: 0.3 s), where lark's tree alone, needed for a key, takes seconds
 LONG_PLAIN = 4000
-# so does a shorter plain polynomial of numbers with as many monomials as fsurf.lang.plain.TABLE_TERMS: its kernels
+# so does a shorter plain polynomial of numbers with more monomials than fsurf.lang.plain.TABLE_TERMS: its kernels
 # read a table (fsurf.kernels.monomials), so it gets no render plan, and its key would cost lark's tree for nothing
-# (0.2-0.4 s of a 200-term polynomial's first image); this many characters is the least such a text can have
+# (0.2-0.4 s of a 200-term polynomial's first image). Only a text that could be one is offered to the scanner
+# (which needs sympy, and a text with a plan renders without it): written with numbers, x, y, z and operators
+# alone, longer than PLAIN_TABLE_CHARS (the least such a text can have) and with a sign between every two terms.
 PLAIN_TABLE_CHARS = 80
+TABLE_TERMS = 24  # fsurf.lang.plain.TABLE_TERMS (tests/lang/test_long_input.py checks they agree)
+_NUMERIC_POLYNOMIAL = re.compile(r"[0-9xyzeE.+\-*/^=\s]+")
 _STATEMENTS = frozenset({"equation", "definition", "save", "mesh", "animate"})  # the tree's others are settings
 
 
@@ -58,7 +63,7 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
     that fails is never recorded).
     """
     env = Env() if env is None else env
-    if len(text) > PLAIN_TABLE_CHARS:
+    if len(text) > LONG_PLAIN or _may_be_a_table(text):
         from fsurf.lang import plain  # (sympy: it builds the equation)
 
         scanned = plain.equation(text, env)
@@ -83,6 +88,15 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
     record = _record_of(statements, new_env)
     _write(key, record)
     return _replay(record, parsed, key)
+
+
+def _may_be_a_table(text: str) -> bool:
+    """Whether `text` may be a plain polynomial of numbers with a table's worth of monomials (cheap, no sympy)."""
+    return (
+        len(text) > PLAIN_TABLE_CHARS
+        and text.count("+") + text.count("-") >= TABLE_TERMS
+        and _NUMERIC_POLYNOMIAL.fullmatch(text) is not None
+    )
 
 
 def _full(text, env, source, tree=None):

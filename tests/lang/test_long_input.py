@@ -196,7 +196,7 @@ def test_a_plain_polynomial_read_from_a_table_skips_lark_however_short(monkeypat
     from fsurf.lang import grammar, meaning, plain
     from fsurf.scene import scene_from_text
 
-    assert plain.TABLE_TERMS == surface.LONG_POLYNOMIAL_TERMS
+    assert plain.TABLE_TERMS == meaning.TABLE_TERMS == surface.LONG_POLYNOMIAL_TERMS
     monkeypatch.setenv("FSURF_CACHE_DIR", str(tmp_path))
     asked = []
     real = grammar._parser
