@@ -98,6 +98,26 @@ class Marcher:
         )
 
 
+class _Fallback:
+    """The certified marcher's pruned kernels for the rays a polynomial read from a table leaves: loaded (and the
+    certified marcher with them) only when a ray falls back, 0.2 s of CPU a first image saves otherwise."""
+
+    def __init__(self, expr, names, text):
+        self._args, self._kernels = (expr, names, text), None
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if self._kernels is None:
+            from fsurf.jitcache import prepare
+            from fsurf.kernels.pruned import compile_pruned
+            from fsurf.march import frustum
+
+            self._kernels = compile_pruned(*self._args)
+            prepare([frustum.ENTRY])  # says so when it must be compiled first
+        return getattr(self._kernels, name)
+
+
 def choose(scene, expr, kernel) -> Marcher:
     """The marcher for `scene` whose F (fourier boxes resolved) is `expr`, compiled into `kernel`.
 
@@ -112,18 +132,24 @@ def choose(scene, expr, kernel) -> Marcher:
     solver = plan(expr, names, text, method=scene.method, enabled=scene.switch("polynomial"))
     if scene.method == "certified":
         from fsurf.kernels.pruned import compile_pruned
-        from fsurf.march import frustum
 
-        pruned = compile_pruned(expr, names, text)
         if solver.surface is not None:
             from fsurf.march import roots
 
             # a polynomial F is solved along each ray; the never-miss path takes the rays it cannot trust
-            entries = (roots.ENTRY, frustum.ENTRY)
+            if solver.surface.chain:  # read from a table (no render plan): most images need no fallback at all
+                pruned, entries = _Fallback(expr, names, text), (roots.ENTRY,)
+            else:
+                from fsurf.march import frustum
+
+                pruned, entries = compile_pruned(expr, names, text), (roots.ENTRY, frustum.ENTRY)
             return Marcher(
                 scene, kernel.surface, params, solver.reason, interval=pruned, polynomial=solver.surface,
                 entries=entries,
             )  # fmt: skip
+        from fsurf.march import frustum
+
+        pruned = compile_pruned(expr, names, text)
         return Marcher(scene, kernel.surface, params, solver.reason, interval=pruned, entries=(frustum.ENTRY,))
     if solver.surface is not None:
         from fsurf.march import roots

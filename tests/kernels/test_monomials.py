@@ -266,3 +266,29 @@ def test_the_interval_tables_rounding_is_outward_without_nextafter():
             assert lo >= np.nextafter(np.nextafter(np.nextafter(v, -np.inf), -np.inf), -np.inf), v
             assert hi <= np.nextafter(np.nextafter(np.nextafter(v, np.inf), np.inf), np.inf), v
     assert math.isnan(monomials.below(math.nan)) and math.isnan(monomials.above(math.nan))
+
+
+def test_a_table_polynomials_certified_fallback_is_loaded_only_when_a_ray_needs_it():
+    """Solved from its table, a polynomial's first image needs the certified marcher only for the rays the solver
+    leaves (none, mostly): its pruned kernels and the marcher load then, and answer as the eager ones do."""
+    from fsurf.kernels import pruned
+    from fsurf.march import frustum, marcher, roots
+    from fsurf.render import compiled
+    from fsurf.scene import scene_from_text
+
+    text = polynomial(120, seed=41)
+    r = fsurf.render(text, width=24, height=24, bounds=(-1.5, 1.5))
+    expr = r.kernel.expr
+    assert "table" in r.stats["solver"] and r.stats.get("polynomial_fallback_rays", 0) == 0
+    assert r.hit.any() and (expr, ()) not in pruned._compiled  # nothing fell back: nothing of certified loaded
+    scene = scene_from_text(text)
+    _, kernel, chosen, _ = compiled(scene)
+    assert isinstance(chosen.interval, marcher._Fallback) and chosen.entries == (roots.ENTRY,)
+    origins, directions = r.origins.reshape(-1, 3)[::7], r.directions.reshape(-1, 3)[::7]
+    lazy = chosen.certified(origins, directions)  # as roots.march's fallback calls it: (N, 3) rays
+    assert (expr, ()) in pruned._compiled
+    eager = frustum.march(
+        kernel.surface, pruned.compile_pruned(expr), chosen.params, origins, directions, scene.bounds,
+        scene.march_settings(),
+    )  # fmt: skip
+    assert np.isfinite(lazy.t).any() and np.array_equal(lazy.t, eager.t, equal_nan=True)
