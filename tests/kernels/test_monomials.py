@@ -7,6 +7,7 @@ generated code for a long polynomial with parameters must stay linear in its
 number of terms.
 """
 
+import math
 import random
 import sys
 from pathlib import Path
@@ -215,3 +216,79 @@ def test_the_tables_along_ray_is_within_its_stated_rounding():
             want += [0] * (degree + 1 - len(want))
             error = max(abs(sympy.Rational(float(got)) - w) for got, w in zip(c, want, strict=True))
             assert error <= table.rounding() * size, (float(error), table.rounding() * size)
+
+
+def test_every_long_numeric_polynomial_shares_one_certified_kernel():
+    """The certified marcher's pruned kernels read the table too: a new long polynomial compiles none of them,
+    and their bounds of F and of ∇F·d hold every value sampled in the box."""
+    from fsurf.kernels import pruned
+
+    first, second = (parse(polynomial(200, seed=s))[0][0] for s in (21, 22))
+    a, b = (pruned.generate_source(e.expr, (), e.text) for e in (first, second))
+    assert first.expr != second.expr and cache.digest(a.source) == cache.digest(b.source)
+    assert "ipolynomial_value" in a.source and len(a.source.splitlines()) < 50
+    kernels = pruned.compile_pruned(second.expr, (), second.text)
+    point = surface.compile_surface(second.expr, (), second.text)
+    p = point.parameter_array({})
+    c, o = np.zeros(kernels.choices, np.int8), np.zeros(kernels.choices, np.int8)
+    gen = np.random.default_rng(23)
+    straddled = 0
+    for _ in range(40):
+        lo = gen.uniform(-1.4, 1.2, 3)
+        hi = lo + gen.uniform(0, 0.3, 3)
+        d = gen.normal(size=3)
+        dlo, dhi = d - 0.05, d + 0.05
+        box = [v for pair in zip(lo, hi, strict=True) for v in pair]
+        vlo, vhi = kernels.value(*box, p, c, o)
+        flo, fhi, slo, shi = kernels.slope(*box, *(v for pair in zip(dlo, dhi, strict=True) for v in pair), p, c, o)
+        assert (vlo, vhi) == (flo, fhi)  # F's bounds: the same Horner steps with and without the gradient
+        straddled += flo <= 0.0 <= fhi
+        for xyz in gen.uniform(lo, hi, (30, 3)):
+            f, fx, fy, fz = point.surface(*xyz, p)[:4]
+            assert vlo <= f <= vhi
+            if flo <= 0.0 <= fhi:
+                for dd in gen.uniform(dlo, dhi, (3, 3)):
+                    assert slo <= fx * dd[0] + fy * dd[1] + fz * dd[2] <= shi
+    assert straddled >= 5  # the slope's bounds were tested, not only skipped
+
+
+def test_the_interval_tables_rounding_is_outward_without_nextafter():
+    """`below`/`above` bound a double at least as far out as nextafter does, and not far beyond: at every
+    scale, at powers of two, subnormals and zero; infinite and NaN ends as nextafter leaves them."""
+    values = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.0, -1.0, 0.75, 2.0**-1022, 2.0**1023]
+    values += [1.7976931348623157e308, -1.7976931348623157e308, math.inf, -math.inf]
+    gen = np.random.default_rng(3)
+    values += list(gen.normal(size=200) * 10.0 ** gen.integers(-300, 300, 200))
+    for v in values:
+        lo, hi = monomials.below(v), monomials.above(v)
+        assert lo <= np.nextafter(v, -np.inf) and hi >= np.nextafter(v, np.inf), v
+        if math.isfinite(v) and abs(v) < 1e300:
+            assert lo >= np.nextafter(np.nextafter(np.nextafter(v, -np.inf), -np.inf), -np.inf), v
+            assert hi <= np.nextafter(np.nextafter(np.nextafter(v, np.inf), np.inf), np.inf), v
+    assert math.isnan(monomials.below(math.nan)) and math.isnan(monomials.above(math.nan))
+
+
+def test_a_table_polynomials_certified_fallback_is_loaded_only_when_a_ray_needs_it():
+    """Solved from its table, a polynomial's first image needs the certified marcher only for the rays the solver
+    leaves (none, mostly): its pruned kernels and the marcher load then, and answer as the eager ones do."""
+    from fsurf.kernels import pruned
+    from fsurf.march import frustum, marcher, roots
+    from fsurf.render import compiled
+    from fsurf.scene import scene_from_text
+
+    text = polynomial(120, seed=41)
+    r = fsurf.render(text, width=24, height=24, bounds=(-1.5, 1.5))
+    expr = r.kernel.expr
+    assert "table" in r.stats["solver"] and r.stats.get("polynomial_fallback_rays", 0) == 0
+    assert r.hit.any() and (expr, ()) not in pruned._compiled  # nothing fell back: nothing of certified loaded
+    scene = scene_from_text(text)
+    _, kernel, chosen, _ = compiled(scene)
+    assert isinstance(chosen.interval, marcher._Fallback) and chosen.entries == (roots.ENTRY,)
+    origins, directions = r.origins.reshape(-1, 3)[::7], r.directions.reshape(-1, 3)[::7]
+    lazy = chosen.certified(origins, directions)  # as roots.march's fallback calls it: (N, 3) rays
+    assert (expr, ()) in pruned._compiled
+    eager = frustum.march(
+        kernel.surface, pruned.compile_pruned(expr), chosen.params, origins, directions, scene.bounds,
+        scene.march_settings(),
+    )  # fmt: skip
+    assert np.isfinite(lazy.t).any() and np.array_equal(lazy.t, eager.t, equal_nan=True)
