@@ -261,7 +261,8 @@ def test_the_interval_tables_rounding_is_outward_without_nextafter():
     values += list(gen.normal(size=200) * 10.0 ** gen.integers(-300, 300, 200))
     for v in values:
         lo, hi = monomials.below(v), monomials.above(v)
-        assert lo <= np.nextafter(v, -np.inf) and hi >= np.nextafter(v, np.inf), v
+        with np.errstate(over="ignore"):  # nextafter of the largest double is inf, as it should be
+            assert lo <= np.nextafter(v, -np.inf) and hi >= np.nextafter(v, np.inf), v
         if math.isfinite(v) and abs(v) < 1e300:
             assert lo >= np.nextafter(np.nextafter(np.nextafter(v, -np.inf), -np.inf), -np.inf), v
             assert hi <= np.nextafter(np.nextafter(np.nextafter(v, np.inf), np.inf), np.inf), v
