@@ -40,7 +40,7 @@ from bench.report import Column, Table
 TERMS, QUICK_TERMS = (10, 100, 1000, 10_000), (10, 100)
 TERMS_IMAGE = 128  # first-image size for the scaling table (10,000 monomials are marched, degree 38)
 PASTED = ((200, 3.0), (1000, 10.0))  # (terms, the goal in seconds) for a first 512² image
-IMAGES, QUICK_IMAGES = (1024, 2048, 4096, 8192), (256, 512)  # 16384² tiled: 15 minutes here (RESULTS §7, by hand)
+IMAGES, QUICK_IMAGES = (1024, 2048, 4096, 8192, 16384), (256, 512)  # 16384², tiled: about 15 minutes here
 PRETEND_FREE = 2**30
 FOURIER, QUICK_FOURIER = (32, 64, 128, 200, 296), (16, 32)
 
