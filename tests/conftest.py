@@ -59,5 +59,9 @@ def pytest_configure(config):
     start = time.perf_counter()
     jobs = min(warmup.default_jobs(), config.option.numprocesses)
     say(f"compiling fsurf's entry points for this machine first ({jobs} processes; once, then numba's cache)")
-    warmed = warmup.warm(jobs=jobs)
+    try:
+        warmed = warmup.warm(jobs=jobs)
+    except RuntimeError as error:  # the tests that need it compile it, and fail there if it cannot be
+        say(f"the warm-up failed, so the tests compile what they need ({error})")
+        return
     say(f"compiled {sum(w.compiled for w in warmed)} entry points in {time.perf_counter() - start:.0f} s")

@@ -77,9 +77,13 @@ def warm(report: Callable[[Warmed], None] | None = None, jobs: int = 1) -> list[
     if jobs > 1 and cold:
         out = _in_processes([[entry.name] for entry in cold], jobs, report, "entries")
         _in_processes([[text] for text in (MESH, *SCENES)], jobs, None, "scenes")  # the mesh's is the longest
-        for entry in every:  # all from the cache now
-            entry.load()
-        return out + [Warmed(entry.name, 0.0, False) for entry in every if entry not in cold]
+        for entry in every:  # from the cache now; the ones that were there already are reported as loaded
+            warmed = _load(entry)
+            if entry not in cold:
+                out.append(warmed)
+                if report is not None:
+                    report(warmed)
+        return out
     out = []
     announce, jitcache.announce = jitcache.announce, None  # the caller reports each entry itself
     try:
@@ -134,14 +138,20 @@ def _in_processes(tasks: list[list[str]], jobs: int, report, kind: str) -> list[
         if share
     ]
     out = []
-    for child in children:
-        stdout, stderr = child.communicate()
-        if child.returncode != 0:
-            raise RuntimeError(f"a warm-up process failed: {_why(stderr) or f'exit status {child.returncode}'}")
-        for line in stdout.splitlines():
-            out.append(Warmed(**json.loads(line)))
-            if report is not None:
-                report(out[-1])
+    try:
+        for child in children:
+            stdout, stderr = child.communicate()
+            if child.returncode != 0:
+                raise RuntimeError(f"a warm-up process failed: {_why(stderr) or f'exit status {child.returncode}'}")
+            for line in stdout.splitlines():
+                out.append(Warmed(**json.loads(line)))
+                if report is not None:
+                    report(out[-1])
+    finally:
+        for child in children:  # after a failure (or Ctrl-C), none is left compiling
+            if child.poll() is None:
+                child.kill()
+                child.wait()
     return out
 
 
