@@ -324,7 +324,8 @@ def _oiio_spec(w: int, h: int, dtype, fmt: str, channels, attrs):
         spec.attribute("compression", "zip")
         spec.attribute("oiio:ColorSpace", "Linear")  # OIIO 3 names it lin_rec709_scene
     else:
-        spec.attribute("oiio:ColorSpace", "sRGB")
+        if fmt != "png":  # PNG's writer marks its 8- and 16-bit output sRGB itself (the same bytes), and naming a
+            spec.attribute("oiio:ColorSpace", "sRGB")  # colour space starts OIIO's colour config: 0.1 s a process
         spec.attribute("oiio:UnassociatedAlpha", 1)  # already straight: no divide
         if fmt == "jpeg":
             spec.attribute("Compression", _JPEG_QUALITY)
