@@ -242,7 +242,8 @@ def render_scene(
     t0 = time.perf_counter()
     prepared_before = _prepare_clock()
     given = scene
-    scene, kernel, marcher, marcher_s, plan = _compiled(scene)  # `view fit` placed the camera of the scene it returns
+    # `view fit` placed the camera of the scene it returns
+    scene, kernel, marcher, marcher_s, plan, choose_s = _compiled(scene)
     prepare_s = _prepare_clock() - prepared_before  # fourier() data: its own line, not compile time
     compile_s = time.perf_counter() - t0 - prepare_s
 
@@ -336,6 +337,7 @@ def render_scene(
         "prepare_s": prepare_s,
         "compile_s": compile_s,
         "kernel_compile_s": kernel.compile_s if not kernel.cached else 0.0,
+        "choose_s": choose_s,  # choosing the marcher: the equation's interval or polynomial kernels, new or cached
         "kernel_cached": kernel.cached,
         "marcher_load_s": marcher_s,  # the first render in a process loads (or, once per machine, compiles) it
         "march_s": march_s,
@@ -414,7 +416,7 @@ def _compiled(scene: Scene):
         kernel, marcher = planned
         start = time.perf_counter()
         prepare([*marcher.entries, shade.ENTRY])
-        return scene, kernel, marcher, time.perf_counter() - start, "used"
+        return scene, kernel, marcher, time.perf_counter() - start, "used", 0.0
 
     from fsurf.fourier.spec import resolve_boxes
     from fsurf.kernels.surface import compile_surface
@@ -427,16 +429,17 @@ def _compiled(scene: Scene):
     if scene.fit:
         scene = dataclasses.replace(scene, camera=fitted_camera(scene, expr, kernel), fit=False)
     start = time.perf_counter()
-    marcher = choose(scene, expr, kernel)
+    marcher = choose(scene, expr, kernel)  # with the equation's own interval or polynomial kernels, new or cached
+    choose_s = time.perf_counter() - start
     prepare([*marcher.entries, shade.ENTRY])
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - start - choose_s
     if key is not None:
         why = _write_plan(key, given, expr, kernel, marcher)
     elif given.fit:
         why = "none: view fit frames the surface from F"
     else:  # fourier() terms, or an equation parsed outside the meaning cache (fsurf.lang.meaning)
         why = "none: the equation has no meaning key"
-    return scene, kernel, marcher, seconds, why
+    return scene, kernel, marcher, seconds, why, choose_s
 
 
 # --- render plans: a cached equation renders without sympy ------------------------------------

@@ -424,6 +424,8 @@ def _script_hint(text: str) -> None:
 
 def _print_stats(stats: dict, out=sys.stdout) -> None:
     cached = "kernel from cache" if stats["kernel_cached"] else f"kernel compiled in {stats['kernel_compile_s']:.2f} s"
+    if stats.get("choose_s", 0.0) > 0.1:
+        cached += f", its marcher's kernels in {stats['choose_s']:.2f} s"
     if stats.get("marcher_load_s", 0.0) > 1.0:
         cached += f"; marcher compiled for this machine in {stats['marcher_load_s']:.1f} s, once"
     print(

@@ -2,6 +2,7 @@
 
 import io
 import os
+import re
 import subprocess
 import sys
 
@@ -62,6 +63,16 @@ def test_a_second_process_finds_the_kernel_in_the_cache(tmp_path):
     assert first.returncode == second.returncode == 0, first.stderr + second.stderr
     assert "kernel compiled" in first.stdout
     assert "kernel from cache" in second.stdout
+
+
+def test_a_new_equation_says_what_it_compiled(tmp_path):
+    """The certified default compiles a new equation's interval kernels: said as the equation's, not as a
+    marcher compiled for this machine (which happens once, not for every new equation)."""
+    env = {"FSURF_CACHE_DIR": str(fresh_cache(tmp_path / "cache"))}
+    args = ("render", "sin(x) + y^2 + z^2 = 0.4321", "--size", "8x8", "-o", str(tmp_path / "s.png"), "--stats")
+    r = fsurf(*args, env=env)
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"kernel compiled in [\d.]+ s, its marcher's kernels in [\d.]+ s", r.stdout), r.stdout
 
 
 @pytest.mark.parametrize(
