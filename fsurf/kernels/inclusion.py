@@ -59,6 +59,37 @@ def up(v):
     return np.nextafter(v, np.inf)
 
 
+ULP = 2.0**-52  # |v| times this is at least one ulp of v
+TINY = 5e-324  # the smallest subnormal: one ulp of 0
+_LARGEST = 1.7976931348623157e308
+
+
+@_inline
+def fdown(v):
+    """A double ≤ `down(v)` by arithmetic, where `nextafter` is a libm call that costs more than the rest of an
+    interval addition (one to three ulps below v).
+
+    v − (|v| 2⁻⁵² + 2⁻¹⁰⁷⁴): the amount taken off is at least an ulp of v, so
+    the exact difference is at most v's lower neighbour, and rounding to
+    nearest, being monotone, cannot bring it above that neighbour. A rounded
+    sum or product is no further from the exact one than a neighbour, so
+    `fdown` of it is a lower bound, as `down` of it is. +inf goes down to the
+    largest double (an overflowed lower bound still bounds); -inf and NaN stay,
+    as `down` leaves them.
+    """
+    if v - v == 0.0:
+        return v - (abs(v) * ULP + TINY)
+    return _LARGEST if v > 0.0 else v
+
+
+@_inline
+def fup(v):
+    """A double ≥ `up(v)` by arithmetic: `fdown`'s mirror."""
+    if v - v == 0.0:
+        return v + (abs(v) * ULP + TINY)
+    return -_LARGEST if v < 0.0 else v
+
+
 @_inline
 def point(v):
     """The interval holding exactly one float."""

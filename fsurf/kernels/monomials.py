@@ -31,7 +31,7 @@ import sympy
 from numba import njit
 
 from fsurf.fourier.evaluate import borrowed
-from fsurf.kernels.inclusion import imul, ipow_int, point
+from fsurf.kernels.inclusion import fdown, fup, imul, ipow_int, point
 from fsurf.symbols import COORDINATES
 
 # kernels that call the evaluators carry this hash in their source, which names their cache file
@@ -171,32 +171,10 @@ def _evaluate(q, off, x, y, z):
 
 # ---- the interval evaluator ----------------------------------------------------------------
 
-_ULP = 2.0**-52  # a double's ulp is at most this share of its size
-_TINY = 5e-324  # the smallest subnormal: one step from zero
-
-
-@_jit(inline="always")
-def below(v):
-    """A double ≤ np.nextafter(v, -inf), by arithmetic instead of a libm call (one to three ulps below v).
-
-    v − (|v| 2⁻⁵² + 2⁻¹⁰⁷⁴): the amount taken off is at least an ulp of v,
-    so the exact difference is at most v's lower neighbour, and rounding to
-    nearest, being monotone, cannot bring it above that neighbour. A rounded
-    sum or product is no further from the exact one than a neighbour, so
-    `below` of it is a lower bound, as fsurf.kernels.inclusion's `down` is.
-    Infinite and NaN ends are left to nextafter, as `down` leaves them.
-    """
-    if abs(v) < np.inf:
-        return v - (abs(v) * _ULP + _TINY)
-    return np.nextafter(v, -np.inf)
-
-
-@_jit(inline="always")
-def above(v):
-    """A double ≥ np.nextafter(v, inf): `below`'s mirror."""
-    if abs(v) < np.inf:
-        return v + (abs(v) * _ULP + _TINY)
-    return np.nextafter(v, np.inf)
+# fsurf.kernels.inclusion's outward rounding by arithmetic, inlined at numba's level here (the table
+# evaluator's loops are typed once per call site anyway), where the generated kernels let LLVM inline it
+below = _jit(inline="always")(fdown.py_func)
+above = _jit(inline="always")(fup.py_func)
 
 
 @_jit(inline="always")

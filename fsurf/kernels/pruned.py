@@ -49,7 +49,9 @@ from numba import types
 from fsurf.errors import FsurfError
 from fsurf.jitcache import cached_jit
 from fsurf.kernels import inclusion, vecmath
-from fsurf.kernels.inclusion import iabs, imax, imin, imul, ineg
+from fsurf.kernels.inclusion import TINY as _TINY
+from fsurf.kernels.inclusion import ULP as _ULP
+from fsurf.kernels.inclusion import fdown, fup, iabs, imax, imin, imul, ineg
 
 if TYPE_CHECKING:
     import sympy
@@ -72,29 +74,6 @@ _inline = cached_jit(nogil=True, error_model="numpy")  # LLVM inlines them into 
 
 
 # --- what the generated kernels call beside fsurf.interval -----------------------------------
-
-
-_ULP = 2.0**-52  # |v| times this is at least one ulp of v
-_TINY = 5e-324  # the smallest subnormal: one ulp of 0
-_LARGEST = 1.7976931348623157e308
-
-
-@_inline
-def fdown(v):
-    """A double below v by one or two ulps: arithmetic, where `nextafter` (inclusion.down) is a libm call
-    that cost more than the rest of an interval addition. +inf goes down to the largest double (an
-    overflowed lower bound still bounds); -inf and NaN stay."""
-    if v - v == 0.0:
-        return v - (abs(v) * _ULP + _TINY)
-    return _LARGEST if v > 0.0 else v
-
-
-@_inline
-def fup(v):
-    """A double above v by one or two ulps (see `fdown`)."""
-    if v - v == 0.0:
-        return v + (abs(v) * _ULP + _TINY)
-    return -_LARGEST if v < 0.0 else v
 
 
 @_inline

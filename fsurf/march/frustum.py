@@ -45,8 +45,8 @@ import numpy as np
 from numba import njit, prange, types
 
 from fsurf.jitcache import Entry
-from fsurf.kernels.pruned import fdown as down
-from fsurf.kernels.pruned import fup as up
+from fsurf.kernels.inclusion import fdown as down
+from fsurf.kernels.inclusion import fup as up
 from fsurf.kernels.pruned import slope_type, value_type
 from fsurf.kernels.signatures import surface_type
 from fsurf.march import proven

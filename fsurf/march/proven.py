@@ -39,8 +39,8 @@ import math
 import numpy as np
 from numba import njit
 
-from fsurf.kernels.pruned import fdown as down
-from fsurf.kernels.pruned import fup as up
+from fsurf.kernels.inclusion import fdown as down
+from fsurf.kernels.inclusion import fup as up
 from fsurf.march.rays import at, finite, refine
 from fsurf.march.robust import _robust
 
