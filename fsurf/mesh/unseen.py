@@ -28,6 +28,7 @@ from fsurf.kernels.signatures import interval_type, surface_type
 from fsurf.mesh.cells import _config, _coord, _negative, _value
 
 DEPTH = 3  # levels below a cell: its smallest nodes are 1/8 of a cell a side
+GROUP = 4  # cells a side of the groups whose monotone axes are found first (one interval evaluation each)
 
 
 @njit(nogil=True, error_model="numpy")
@@ -43,14 +44,49 @@ def _may_hold_box(interval, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     return flo <= 0.0 <= fhi
 
 
+@njit(nogil=True, error_model="numpy")
+def _hold_monotone(interval, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
+    """(whether G may be 0 in the box, as _may_hold_box; the axes along which G is proven monotone there, as
+    bits: its interval ∂G/∂axis excludes 0, so G meets each line along that axis at most once), from one
+    interval evaluation. No axis with the cap (G's gradient is not F's there)."""
+    r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
+    flo, fhi = r[0], r[1]
+    if not (flo <= fhi):
+        return False, 0
+    if grid[9] != 0.0:
+        on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
+        return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5]), 0
+    bits = 0
+    for axis in range(3):
+        if r[2 + 2 * axis] > 0.0 or r[3 + 2 * axis] < 0.0:
+            bits |= 1 << axis
+    return flo <= 0.0 <= fhi, bits
+
+
 def _unseen(surface, interval, params, grid, n, base, values, cells, owned, depth):
     """1 for each owned cell of `cells` whose corners agree in sign but which holds surface (see the module)."""
     flags = np.zeros(cells.shape[0], dtype=np.uint8)
     stack = np.empty((8 * depth + 8, 4))  # a node: its lowest corner and its side
+    # G's monotone axes over groups of GROUP³ cells, found once a group: most cells need nothing more
+    groups = values.shape[0] // GROUP + 1
+    group_bits = np.full((groups, groups, groups), -1, dtype=np.int64)
     for q in range(cells.shape[0]):
         if not owned[q]:
             continue
         li, lj, lk = cells[q, 0] - base[0], cells[q, 1] - base[1], cells[q, 2] - base[2]
+        gi, gj, gk = li // GROUP, lj // GROUP, lk // GROUP
+        if group_bits[gi, gj, gk] < 0:
+            lo_i, lo_j, lo_k = base[0] + gi * GROUP, base[1] + gj * GROUP, base[2] + gk * GROUP
+            hold, bits = _hold_monotone(
+                interval, params, grid,
+                _coord(grid, n, 0, max(lo_i, 0)), _coord(grid, n, 0, min(lo_i + GROUP, n[0])),
+                _coord(grid, n, 1, max(lo_j, 0)), _coord(grid, n, 1, min(lo_j + GROUP, n[1])),
+                _coord(grid, n, 2, max(lo_k, 0)), _coord(grid, n, 2, min(lo_k + GROUP, n[2])),
+            )  # fmt: skip
+            group_bits[gi, gj, gk] = bits if hold else 7 + 8  # 8: no surface in the group at all
+        known = group_bits[gi, gj, gk]
+        if known & 8 or known == 7:
+            continue  # no surface, or monotone along every axis: the corners show all of it
         c = _config(values, li, lj, lk)
         inside = _negative(values[li, lj, lk])
         x0, y0, z0 = (_coord(grid, n, 0, cells[q, 0]), _coord(grid, n, 1, cells[q, 1]), _coord(grid, n, 2, cells[q, 2]))
@@ -63,8 +99,8 @@ def _unseen(surface, interval, params, grid, n, base, values, cells, owned, dept
         # agree but which crosses the surface (twice or more) holds a sheet the corners do not show
         for axis in range(3):
             far = values[li + (axis == 0), lj + (axis == 1), lk + (axis == 2)]
-            if _negative(far) != inside:
-                continue
+            if _negative(far) != inside or known & (1 << axis):
+                continue  # the corners show its crossing, or G is monotone along it: it has none
             top = 1
             stack[0, 0], stack[0, 3] = 0.0, 1.0  # the part [t, t + share) of the edge
             while top > 0 and not flags[q]:
@@ -78,7 +114,18 @@ def _unseen(surface, interval, params, grid, n, base, values, cells, owned, dept
                 hi_x = lo_x + (axis == 0) * share * side[0]
                 hi_y = lo_y + (axis == 1) * share * side[1]
                 hi_z = lo_z + (axis == 2) * share * side[2]
-                if not _may_hold_box(interval, params, grid, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z):
+                hold, monotone = _hold_monotone(interval, params, grid, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z)
+                if not hold:
+                    continue
+                if monotone & (1 << axis):
+                    # one crossing at most on this part: it shows at the part's ends, or there is none
+                    if share == 1.0:
+                        continue  # the whole edge, whose ends agree
+                    for end in range(2):
+                        px, py, pz = (hi_x, hi_y, hi_z) if end else (lo_x, lo_y, lo_z)
+                        if _negative(_value(surface, params, grid, px, py, pz)[0]) != inside:
+                            flags[q] = 1
+                            break
                     continue
                 if share * (1 << depth) > 1.5:
                     stack[top, 0], stack[top, 3] = t, 0.5 * share
@@ -93,6 +140,13 @@ def _unseen(surface, interval, params, grid, n, base, values, cells, owned, dept
                         break
         if flags[q] or (c != 0 and c != 255):
             continue  # found, or the corners show the surface (inside the cell it is checked along edges only)
+        # G monotone along two axes over the cell: its extremes lie on the cell's edges, which the edge search
+        # covers (each lattice edge is some cell's), so the inside holds no surface they would not show
+        if (known & 1) + ((known >> 1) & 1) + ((known >> 2) & 1) >= 2:
+            continue
+        hold, monotone = _hold_monotone(interval, params, grid, x0, x0 + side[0], y0, y0 + side[1], z0, z0 + side[2])
+        if not hold or (monotone & 1) + ((monotone >> 1) & 1) + (monotone >> 2) >= 2:
+            continue
         stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = x0, y0, z0, 1.0
         top = 1
         while top > 0 and not flags[q]:
