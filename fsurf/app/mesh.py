@@ -146,6 +146,19 @@ class Prepared:
     text: str = ""
     packet: object = None  # F's packet kernel (fsurf.kernels.packet), None: the point kernel alone
     check_unseen: bool = False  # count the cells that hold surface their corners do not show (fsurf.mesh.unseen)
+    slope: object = None  # F's interval kernel with ∇F's bounds (with_slope), None: not loaded
+
+    def with_slope(self) -> None:
+        """Load (or compile) F's interval kernel with ∇F's bounds: the unseen search's monotone axes, and
+        the octree's bounds narrowed by the mean-value form (fsurf.mesh.cells.narrowed). A kernel more than
+        a mesh alone compiles, so only `refine` loads it."""
+        if self.slope is None:
+            from fsurf.kernels.interval import compile_interval
+
+            try:
+                self.slope = compile_interval(self.expr, self.names, self.text)
+            except FsurfError as err:
+                raise FsurfError(f"refining a mesh needs interval bounds of F's gradient, and {err}") from None
 
     def with_packet(self, compile: bool) -> bool:
         """Load F's packet kernel (compiling it when `compile`); whether the blocks will use it."""
@@ -212,7 +225,8 @@ def candidate_blocks(prep: Prepared, block: int) -> np.ndarray:
     top = block
     while top < n.max():
         top *= 2
-    return meshcells.candidates(prep.interval, prep.params, prep.grid.array(), n, np.zeros(3, np.int64), n, top, block)
+    zero = np.zeros(3, np.int64)
+    return meshcells.candidates(prep.interval, prep.params, prep.grid.array(), n, zero, n, top, block, prep.slope)
 
 
 def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
@@ -229,7 +243,7 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     b0 = np.asarray(origin, dtype=np.int64)
     base = b0 - 1
     r0, r1 = np.maximum(base, 0), np.minimum(b0 + block, n[:3])
-    leaves = meshcells.candidates(prep.interval, prep.params, grid, n, r0, r1, block, LEAF)
+    leaves = meshcells.candidates(prep.interval, prep.params, grid, n, r0, r1, block, LEAF, prep.slope)
     cells = (leaves[:, None, :] + meshcells.offsets(LEAF)[None]).reshape(-1, 3)
     cells = np.ascontiguousarray(cells[np.all((cells >= r0) & (cells < r1), axis=1)])
     size = block + 2
@@ -244,7 +258,17 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
 
         unseen = int(
             meshunseen.load()(
-                prep.surface, prep.interval, prep.params, grid, n, base, values, cells, owned, meshunseen.DEPTH
+                prep.surface,
+                prep.interval,
+                prep.slope,
+                prep.params,
+                grid,
+                n,
+                base,
+                values,
+                cells,
+                owned,
+                meshunseen.DEPTH,
             ).sum()
         )
     keys, positions, normals, projected = vertices(
@@ -355,6 +379,8 @@ def _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progres
         raise FsurfError(f"the block size must be a power of two, got {block}")
     prep = prepare(scene, resolution, cap)
     prep.check_unseen = bool(check_unseen)
+    if check_unseen:
+        prep.with_slope()
     from fsurf.mesh import cells as meshcells
     from fsurf.mesh import join as meshjoin
 
@@ -540,6 +566,8 @@ class MeshTask:
         if self.packet:
             prep.with_packet(compile=True)
         prep.check_unseen = self.check_unseen
+        if self.check_unseen:
+            prep.with_slope()
         out = []
         for origin in self.origins:
             if progress is not None:

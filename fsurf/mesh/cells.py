@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit, types
 
 from fsurf.jitcache import compiled_modules
+from fsurf.kernels.inclusion import fdown, fup, imul
 from fsurf.kernels.signatures import interval_type, packet_signature, packet_type, surface_type
 
 EIG_CUT = 0.02  # QEF eigenvalues below this share of the largest are dropped (flat directions)
@@ -119,14 +120,55 @@ def _negative(v):
 # --- 1. the octree ---------------------------------------------------------------
 
 
+@_jit(inline="always")
+def _offset(lo, hi, c):
+    """The interval of x − c for x in [lo, hi], rounded outward (exactly 0 for a box flat along the axis)."""
+    if lo == hi:
+        return (0.0, 0.0)
+    return (fdown(lo - c), fup(hi - c))
+
+
+@_jit(inline="always")
+def narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, g):
+    """F's bounds [flo, fhi] over the box, narrowed by the mean-value form where they allow 0:
+    F(box) ⊆ F(c) + ∇F(box)·(box − c), c the box's centre, ∇F's bounds g[2:8] over the box (the interval
+    kernel with the gradient's; `interval`, which may give F's bounds alone, bounds F at c).
+
+    The kernel's own bounds (the natural extension) widen with every
+    repeated variable: the torus's (x²+y²+z²+R²−r²)² − 4R²(x²+y²) is
+    bounded 7 times too wide even over an eighth of a cell, so cells beside
+    its surface all pass. The mean-value form's width is ∇F's bounds times
+    the box's, nearly the true one on small boxes. Both contain F (∇F's
+    bounds hold the generalised gradient of abs, min and max, and are the
+    whole line where F jumps), so their intersection does; it is taken
+    only where F is defined at the centre and ∇F's bounds are numbers.
+    """
+    if not (flo <= 0.0 <= fhi):
+        return flo, fhi  # already excludes 0 (or F is undefined): nothing to narrow
+    cx, cy, cz = 0.5 * (xlo + xhi), 0.5 * (ylo + yhi), 0.5 * (zlo + zhi)
+    c = interval(cx, cx, cy, cy, cz, cz, params)
+    if not (c[0] <= c[1] and g[2] <= g[3] and g[4] <= g[5] and g[6] <= g[7]):
+        return flo, fhi
+    dx = imul((g[2], g[3]), _offset(xlo, xhi, cx))
+    dy = imul((g[4], g[5]), _offset(ylo, yhi, cy))
+    dz = imul((g[6], g[7]), _offset(zlo, zhi, cz))
+    lo = fdown(fdown(fdown(c[0] + dx[0]) + dy[0]) + dz[0])
+    hi = fup(fup(fup(c[1] + dx[1]) + dy[1]) + dz[1])
+    return max(flo, lo), min(fhi, hi)
+
+
 @_jit
-def _may_hold(interval, params, grid, n, i0, i1, j0, j1, k0, k1):
-    """Whether G may be 0 in the cells [i0, i1) × [j0, j1) × [k0, k1)."""
+def _may_hold(interval, slope, narrow, params, grid, n, i0, i1, j0, j1, k0, k1):
+    """Whether G may be 0 in the cells [i0, i1) × [j0, j1) × [k0, k1) (F's bounds `narrowed` by ∇F's from
+    `slope` when `narrow`; `interval` gives F's alone)."""
     xlo, xhi = _coord(grid, n, 0, i0), _coord(grid, n, 0, i1)
     ylo, yhi = _coord(grid, n, 1, j0), _coord(grid, n, 1, j1)
     zlo, zhi = _coord(grid, n, 2, k0), _coord(grid, n, 2, k1)
     r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
     flo, fhi = r[0], r[1]
+    if narrow and flo <= 0.0 <= fhi:
+        g = slope(xlo, xhi, ylo, yhi, zlo, zhi, params)
+        flo, fhi = narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, g)
     if not (flo <= fhi):
         return False  # undefined everywhere in the cells
     if grid[9] != 0.0:
@@ -136,14 +178,14 @@ def _may_hold(interval, params, grid, n, i0, i1, j0, j1, k0, k1):
     return flo <= 0.0 <= fhi
 
 
-def _level(interval, params, grid, n, r0, r1, nodes, s):
-    """1 for each node `s` cells wide (cut to [r0, r1)) whose bounds allow G = 0."""
+def _level(interval, slope, narrow, params, grid, n, r0, r1, nodes, s):
+    """1 for each node `s` cells wide (cut to [r0, r1)) whose bounds allow G = 0 (see _may_hold)."""
     keep = np.zeros(nodes.shape[0], dtype=np.uint8)
     for q in range(nodes.shape[0]):
         i0, j0, k0 = max(nodes[q, 0], r0[0]), max(nodes[q, 1], r0[1]), max(nodes[q, 2], r0[2])
         i1, j1, k1 = min(nodes[q, 0] + s, r1[0]), min(nodes[q, 1] + s, r1[1]), min(nodes[q, 2] + s, r1[2])
         if i0 < i1 and j0 < j1 and k0 < k1:
-            if _may_hold(interval, params, grid, n, i0, i1, j0, j1, k0, k1):
+            if _may_hold(interval, slope, narrow, params, grid, n, i0, i1, j0, j1, k0, k1):
                 keep[q] = 1
     return keep
 
@@ -157,9 +199,10 @@ def offsets(size: int) -> np.ndarray:
     return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def candidates(interval, params, grid, n, r0, r1, size, stop):
+def candidates(interval, params, grid, n, r0, r1, size, stop, slope=None):
     """The nodes `stop` cells wide in [r0, r1) (per axis) whose interval bounds allow G = 0: (M, 3) their
-    lowest cells' global indices (stop = 1: the cells themselves).
+    lowest cells' global indices (stop = 1: the cells themselves). With `slope` (the interval kernel with
+    ∇F's bounds), F's bounds are `narrowed` by the mean-value form where they allow 0.
 
     Nodes start `size` cells wide, aligned to multiples of it, and halve
     level by level (an octree, breadth first).
@@ -171,7 +214,9 @@ def candidates(interval, params, grid, n, r0, r1, size, stop):
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     s = size
     while True:
-        nodes = nodes[level(interval, params, grid, n, r0, r1, np.ascontiguousarray(nodes), s) != 0]
+        keep = level(interval, interval if slope is None else slope, slope is not None, params, grid, n, r0, r1,
+                     np.ascontiguousarray(nodes), s)  # fmt: skip
+        nodes = nodes[keep != 0]
         if s <= stop:
             return np.ascontiguousarray(nodes)
         s //= 2
@@ -943,7 +988,9 @@ def load():
     f8_1d, i8_1d = f8[::1], i8[::1]
     cells_t = i8[:, ::1]
     values_t = f8[:, :, ::1]
-    level = _compile_serial(u8[::1](interval_type, f8_1d, f8_1d, i8_1d, i8_1d, i8_1d, cells_t, i8), _level)
+    level = _compile_serial(
+        u8[::1](interval_type, interval_type, types.boolean, f8_1d, f8_1d, i8_1d, i8_1d, i8_1d, cells_t, i8), _level
+    )
     sample = _compile_serial(
         types.Tuple((values_t, f8[:, ::1], u8[:, :, ::1]))(
             surface_type, packet_type, types.boolean, f8_1d, f8_1d, i8_1d, i8_1d, cells_t, i8

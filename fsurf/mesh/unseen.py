@@ -25,19 +25,22 @@ from numba import njit, types
 
 from fsurf.jitcache import compiled_modules
 from fsurf.kernels.signatures import interval_type, surface_type
-from fsurf.mesh.cells import _config, _coord, _negative, _value
+from fsurf.mesh.cells import _config, _coord, _negative, _value, narrowed
 
 DEPTH = 3  # levels below a cell: its smallest nodes are 1/8 of a cell a side
 GROUP = 4  # cells a side of the groups whose monotone axes are found first (one interval evaluation each)
 
 
 @njit(nogil=True, error_model="numpy")
-def _may_hold_box(interval, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
-    """Whether G may be 0 in the box (fsurf.mesh.cells._may_hold for a box of any size)."""
+def _may_hold_box(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
+    """Whether G may be 0 in the box (fsurf.mesh.cells._may_hold for a box of any size, narrowed as there)."""
     r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
     flo, fhi = r[0], r[1]
     if not (flo <= fhi):
         return False  # undefined everywhere in the box
+    if flo <= 0.0 <= fhi:
+        g = slope(xlo, xhi, ylo, yhi, zlo, zhi, params)
+        flo, fhi = narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, g)
     if grid[9] != 0.0:  # with the cap G = max(F, d), d ≤ 0 in the box and 0 on its faces
         on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
         return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5])
@@ -45,14 +48,19 @@ def _may_hold_box(interval, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
 
 
 @njit(nogil=True, error_model="numpy")
-def _hold_monotone(interval, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
+def _hold_monotone(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     """(whether G may be 0 in the box, as _may_hold_box; the axes along which G is proven monotone there, as
-    bits: its interval ∂G/∂axis excludes 0, so G meets each line along that axis at most once), from one
-    interval evaluation. No axis with the cap (G's gradient is not F's there)."""
+    bits: its interval ∂G/∂axis excludes 0, so G meets each line along that axis at most once), from the
+    slope kernel's bounds over the box, asked for only where F's own allow 0. No axis with the cap (G's
+    gradient is not F's there)."""
     r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
     flo, fhi = r[0], r[1]
     if not (flo <= fhi):
         return False, 0
+    if not (flo <= 0.0 <= fhi) and grid[9] == 0.0:
+        return False, 0
+    r = slope(xlo, xhi, ylo, yhi, zlo, zhi, params)
+    flo, fhi = narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, r)
     if grid[9] != 0.0:
         on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
         return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5]), 0
@@ -63,7 +71,7 @@ def _hold_monotone(interval, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     return flo <= 0.0 <= fhi, bits
 
 
-def _unseen(surface, interval, params, grid, n, base, values, cells, owned, depth):
+def _unseen(surface, interval, slope, params, grid, n, base, values, cells, owned, depth):
     """1 for each owned cell of `cells` whose corners agree in sign but which holds surface (see the module)."""
     flags = np.zeros(cells.shape[0], dtype=np.uint8)
     stack = np.empty((8 * depth + 8, 4))  # a node: its lowest corner and its side
@@ -78,7 +86,7 @@ def _unseen(surface, interval, params, grid, n, base, values, cells, owned, dept
         if group_bits[gi, gj, gk] < 0:
             lo_i, lo_j, lo_k = base[0] + gi * GROUP, base[1] + gj * GROUP, base[2] + gk * GROUP
             hold, bits = _hold_monotone(
-                interval, params, grid,
+                interval, slope, params, grid,
                 _coord(grid, n, 0, max(lo_i, 0)), _coord(grid, n, 0, min(lo_i + GROUP, n[0])),
                 _coord(grid, n, 1, max(lo_j, 0)), _coord(grid, n, 1, min(lo_j + GROUP, n[1])),
                 _coord(grid, n, 2, max(lo_k, 0)), _coord(grid, n, 2, min(lo_k + GROUP, n[2])),
@@ -114,7 +122,7 @@ def _unseen(surface, interval, params, grid, n, base, values, cells, owned, dept
                 hi_x = lo_x + (axis == 0) * share * side[0]
                 hi_y = lo_y + (axis == 1) * share * side[1]
                 hi_z = lo_z + (axis == 2) * share * side[2]
-                hold, monotone = _hold_monotone(interval, params, grid, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z)
+                hold, monotone = _hold_monotone(interval, slope, params, grid, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z)
                 if not hold:
                     continue
                 if monotone & (1 << axis):
@@ -144,7 +152,8 @@ def _unseen(surface, interval, params, grid, n, base, values, cells, owned, dept
         # covers (each lattice edge is some cell's), so the inside holds no surface they would not show
         if (known & 1) + ((known >> 1) & 1) + ((known >> 2) & 1) >= 2:
             continue
-        hold, monotone = _hold_monotone(interval, params, grid, x0, x0 + side[0], y0, y0 + side[1], z0, z0 + side[2])
+        x1, y1, z1 = x0 + side[0], y0 + side[1], z0 + side[2]
+        hold, monotone = _hold_monotone(interval, slope, params, grid, x0, x1, y0, y1, z0, z1)
         if not hold or (monotone & 1) + ((monotone >> 1) & 1) + (monotone >> 2) >= 2:
             continue
         stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = x0, y0, z0, 1.0
@@ -153,7 +162,7 @@ def _unseen(surface, interval, params, grid, n, base, values, cells, owned, dept
             top -= 1
             x, y, z, share = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3]
             hx, hy, hz = share * side[0], share * side[1], share * side[2]
-            if not _may_hold_box(interval, params, grid, x, x + hx, y, y + hy, z, z + hz):
+            if not _may_hold_box(interval, slope, params, grid, x, x + hx, y, y + hy, z, z + hz):
                 continue
             if share * (1 << depth) > 1.5:
                 half = 0.5 * share
@@ -181,7 +190,17 @@ def load():
     """The compiled stage (numba's cache keeps it per machine), serial like fsurf.mesh.cells' stages."""
     f8, i8, u8 = types.float64, types.int64, types.uint8
     signature = u8[::1](
-        surface_type, interval_type, f8[::1], f8[::1], i8[::1], i8[::1], f8[:, :, ::1], i8[:, ::1], u8[::1], i8
+        surface_type,
+        interval_type,
+        interval_type,
+        f8[::1],
+        f8[::1],
+        i8[::1],
+        i8[::1],
+        f8[:, :, ::1],
+        i8[:, ::1],
+        u8[::1],
+        i8,
     )
     with compiled_modules():
         return njit(signature, cache=True, nogil=True, error_model="numpy")(_unseen)

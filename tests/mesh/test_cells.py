@@ -147,3 +147,73 @@ def test_refine_finds_a_shell_the_corners_miss_and_meshes_it_whole():
     # where the corners show all of the surface, no cell is reported
     sphere = mesh(SPHERE, bounds=(-1.5, 1.5), resolution=12, packet=False, refine=True)
     assert sphere.stats["tried"] == [[12, 0]]
+
+
+# F's bounds narrowed by the mean-value form (fsurf.mesh.cells.narrowed): still bounds, and narrower
+NARROWED = [
+    TORUS,
+    "max(sqrt(x^2 + y^2 + z^2) - 0.8, abs(sin(6x) cos(6y) + sin(6y) cos(6z) + sin(6z) cos(6x)) - 0.3) = 0",
+    "sqrt(1 - x^2 - y^2) = z",  # undefined in part of a box
+    "sign(x - 0.1) + y^2 = z",  # jumps: ∇F bounds nothing there
+    "exp(x) y - log(1 + z^2) = 0.2",
+]
+
+
+def _narrowed_kernels(text):
+    from fsurf.kernels.interval import compile_interval
+    from fsurf.kernels.surface import compile_surface
+    from fsurf.lang.meaning import parse
+
+    equation = parse(text)[0][-1]
+    return compile_interval(equation.expr), compile_surface(equation.expr).surface
+
+
+@pytest.mark.parametrize("text", NARROWED)
+def test_narrowed_bounds_still_hold_f(text):
+    """Random boxes of a cell's size and smaller: every sample of F lies within the narrowed bounds (a wrong
+    gradient, or a mean-value form without the box's offsets, puts samples outside)."""
+    from fsurf.mesh.cells import narrowed
+
+    interval, surface = _narrowed_kernels(text)
+    p, rng = np.zeros(1), np.random.default_rng(7)
+    for _ in range(300):
+        lo = rng.uniform(-1.3, 1.1, 3)
+        hi = lo + rng.uniform(0.0, 0.3, 3) * (rng.random(3) < 0.9)  # some boxes flat along an axis
+        box = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
+        r = interval(*box, p)
+        flo, fhi = narrowed(interval, p, *box, r[0], r[1], r)
+        assert r[0] <= flo or np.isnan(r[0]) and np.isnan(flo)
+        for point in rng.uniform(lo, hi, (40, 3)):
+            f = surface(*point, p)[0]
+            if np.isfinite(f):
+                slack = 1e-12 * (1 + abs(f))
+                assert flo - slack <= f <= fhi + slack, (text, box, point, f, (flo, fhi), (r[0], r[1]))
+
+
+def test_narrowed_bounds_of_the_torus_are_nearly_its_range():
+    """Over an eighth of a 128-cell beside the torus, the kernel's own bounds are 7 times F's range; the
+    narrowed ones within a fifth of it: the unseen search (and refine) skips the cells beside the surface."""
+    from fsurf.mesh.cells import narrowed
+
+    interval, surface = _narrowed_kernels(TORUS)
+    p, h = np.zeros(1), 3.0 / 128 / 16
+    c = np.array([1.3, 0.01, 0.02])
+    box = (c[0] - h, c[0] + h, c[1] - h, c[1] + h, c[2] - h, c[2] + h)
+    r = interval(*box, p)
+    flo, fhi = narrowed(interval, p, *box, r[0], r[1], r)
+    samples = [surface(*q, p)[0] for q in np.random.default_rng(1).uniform(c - h, c + h, (4000, 3))]
+    true = max(samples) - min(samples)
+    assert r[1] - r[0] > 5 * true
+    assert fhi - flo < 1.2 * true
+
+
+def test_the_unseen_search_proves_monotone_axes():
+    """Where ∂F/∂x excludes 0 over a box the unseen search skips x's edges: its bits come from the kernel
+    with ∇F's bounds (the interval kernel of F alone gives none, and the shortcut would never run)."""
+    from fsurf.app.mesh import make_grid
+    from fsurf.mesh.unseen import _hold_monotone
+
+    interval, _ = _narrowed_kernels(SPHERE)
+    grid, p = make_grid(((-1.5, 1.5),) * 3, 16, False).array(), np.zeros(1)
+    hold, bits = _hold_monotone(interval, interval, p, grid, 0.55, 0.6, -0.9, -0.8, -0.1, 0.1)
+    assert hold and bits == 0b011  # x and y: ∂F/∂x, ∂F/∂y exclude 0; z straddles 0
