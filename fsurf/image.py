@@ -40,6 +40,7 @@ from fsurf.colour import srgb_decode, srgb_encode
 from fsurf.errors import FsurfError
 
 # OpenImageIO's format name for each extension we write (matched lower-case).
+PNG_FILTER_NONE = 0x08  # libpng's PNG_FILTER_NONE, as OpenImageIO's "png:filter" takes it
 _FORMATS = {".png": "png", ".exr": "openexr", ".tif": "tiff", ".tiff": "tiff", ".jpg": "jpeg", ".jpeg": "jpeg"}
 _OIIO_TYPES = {np.uint8: "uint8", np.uint16: "uint16", np.float32: "float"}
 _JPEG_QUALITY = "jpeg:95"
@@ -527,11 +528,18 @@ def encode(rgba, ext: str = ".png", *, png_level: int | None = None) -> bytes:
     conventions are the same. `png_level` (0-9) trades size for time: a
     256² frame took 97 ms at OpenImageIO's default and 37 ms at level 1
     (55 KB against 43 KB; medians of 9, on the loaded 2-core machine), which
-    is worth it for images that only cross a local socket.
+    is worth it for images that only cross a local socket. At level 0 the
+    rows are stored unfiltered too (PNG filter None): libpng's adaptive
+    filter choice tries every filter on every row, 16 of the 17 ms OpenImageIO
+    took to write a 256² frame, for bytes that are stored uncompressed anyway.
     """
     fmt = format_of("image" + ext)
     pixels, channels = file_pixels(fmt, rgba)
-    attrs = {} if png_level is None or fmt != "png" else {"png:compressionLevel": int(png_level)}
+    attrs = {}
+    if png_level is not None and fmt == "png":
+        attrs["png:compressionLevel"] = int(png_level)
+        if png_level == 0:
+            attrs["png:filter"] = PNG_FILTER_NONE
     with _scratch_file() as scratch:
         try:
             _oiio_write(scratch, fmt, pixels, channels, attrs)

@@ -411,3 +411,23 @@ def test_encode_trades_size_for_time_with_the_png_level(tmp_path):
         (tmp_path / f"{name}.png").write_bytes(data)
         pixels.append(image.read(tmp_path / f"{name}.png").pixels)
     assert np.array_equal(pixels[0], pixels[1]) and np.array_equal(pixels[1], pixels[2])
+
+
+def test_a_stored_png_has_unfiltered_rows():
+    """At level 0 every row is stored with filter None: libpng's choosing of a filter per row was most of the time."""
+    import struct
+    import zlib
+
+    rgba = np.zeros((24, 20, 4), np.float32)
+    rgba[4:20, 2:18] = [0.6, 0.3, 0.1, 1.0]
+    rgba[..., 0] += np.linspace(0.0, 0.3, 20, dtype=np.float32) * rgba[..., 3]  # a ramp: Sub or Up would pay
+    data = image.encode(rgba, ".png", png_level=0)
+    at, idat = 8, b""
+    while at < len(data):
+        (length,) = struct.unpack(">I", data[at : at + 4])
+        if data[at + 4 : at + 8] == b"IDAT":
+            idat += data[at + 8 : at + 8 + length]
+        at += 12 + length
+    rows = zlib.decompress(idat)
+    stride = 1 + 20 * 4  # a filter byte, then 8-bit RGBA
+    assert len(rows) == 24 * stride and all(rows[row * stride] == 0 for row in range(24))

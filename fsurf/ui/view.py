@@ -16,7 +16,10 @@ newer request arrives. Previews (at most PREVIEW_SIDE pixels a side, aa 1,
 a certified scene's marched with robust: PREVIEW_METHOD) are let finish, so
 a drag streams frames at the speed renders take, each of the newest camera.
 Kernels never recompile for a camera or parameter change: parameters are
-runtime values, and the parsed scene is kept per script.
+runtime values, and the parsed scene is kept per script. After an
+equation's first image its packet kernel compiles in the background
+(PacketPath, as the REPL does), so its later robust previews step packets
+of rays together (fsurf.march.packets), the same pixels to rounding.
 
 Safe by default: it binds 127.0.0.1 only and every request needs the
 random token of its address (403 otherwise, as Jupyter does); fourier()
@@ -41,6 +44,7 @@ import math
 import os
 import secrets
 import struct
+import subprocess
 import sys
 import tempfile
 import threading
@@ -345,10 +349,11 @@ def check_limits(scene: Scene, limits: Limits) -> None:
 def page_png(rgba) -> bytes:
     """A render as the PNG bytes the page shows: OpenImageIO's, as `fsurf render` writes them, stored.
 
-    Stored (zlib level 0), as the bytes only cross the loopback: a 256²
-    preview's PNG took 20 ms of CPU so, against 24 at level 1 (loaded 2-core
-    machine). A hand-written PNG container saved 9 ms more, 5% of a preview,
-    which is not worth writing our own image code for.
+    Stored (zlib level 0, rows unfiltered), as the bytes only cross the
+    loopback: a 256² preview's PNG took 20 ms of CPU at level 0 with libpng's
+    filters, against 24 at level 1 (loaded 2-core machine); unfiltered, the
+    write itself is 1-3 ms and the float → sRGB bytes conversion (9-15 ms) is
+    most of what is left.
     """
     from fsurf import image
 
@@ -363,6 +368,132 @@ def find_mesher() -> Callable:
     from fsurf.app.mesh import mesh
 
     return mesh
+
+
+# --- previews in packets ----------------------------------------------------------
+
+
+class PacketPath:
+    """Makes a robust preview march in packets of rays (fsurf.march.packets) from an equation's second image on.
+
+    `marcher.choose` steps packets only when the packet marcher is compiled
+    for this machine and the equation's packet kernel is in memory or on disk
+    (`packets.ready`: it never compiles behind a render's back). As the REPL
+    does, each equation's packet kernel is compiled in a background thread
+    after its first image (`packets.compile_for_next_image`), and where `fsurf
+    warmup` has not compiled the packet marcher yet, it is compiled once, in a
+    child process at low priority (a minute of one core, once per machine;
+    in-process it would hold numba's compiler lock, and much of the GIL, from
+    the server). Until then previews march a ray at a time, as before; the
+    pixels are the same to rounding. The eggcrate's 256² preview marched in
+    62 ms instead of 89-106 (bench/RESULTS.md §10).
+    """
+
+    KEPT = 8  # scenes kept for when the packet marcher is ready
+
+    def __init__(self, enabled: bool = True):
+        from fsurf.march import packets
+
+        self.enabled = enabled and packets.enabled()
+        self._lock = threading.Lock()
+        self._asked: set = set()  # equations (text, parameters, bounds) whose packet kernel was asked for
+        self._waiting: OrderedDict[tuple, Scene] = OrderedDict()  # seen before the packet marcher was compiled
+        self._started: list[tuple] = []  # (expr, parameters, text) of the kernels compiling or compiled
+        self._child: subprocess.Popen | None = None
+        self._thread: threading.Thread | None = None
+        self._stopped = False
+
+    def start(self) -> bool:
+        """Compile the packet marcher in a child process if this machine lacks it; True if that started."""
+        from fsurf import jitcache
+        from fsurf.march import packets
+
+        if not self.enabled or packets.ENTRY.cached():
+            return False
+        code = "import os; hasattr(os, 'nice') and os.nice(10); from fsurf.app.warmup import _child; _child()"
+        command = [sys.executable, "-c", code, "entries", json.dumps([[packets.ENTRY.name]])]
+        with self._lock:
+            if self._stopped:
+                return False
+            self._child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        if jitcache.announce is not None:
+            jitcache.announce(
+                f"fsurf view: compiling fsurf's {packets.ENTRY.name} for this machine in the background, once "
+                f"(≈{packets.ENTRY.expected_s():.0f} s; previews march faster after it; 'fsurf warmup' does it ahead)"
+            )
+        self._thread = threading.Thread(target=self._wait_for_child, name="fsurf-view-packets", daemon=True)
+        self._thread.start()
+        return True
+
+    def _wait_for_child(self) -> None:
+        from fsurf.march import packets
+
+        _, stderr = self._child.communicate()
+        if self._child.returncode != 0:
+            if not self._stopped:
+                log.warning("the packet marcher did not compile; previews march a ray at a time:\n%s", stderr[-2000:])
+            return
+        packets.ENTRY.load()  # from the cache the child filled: so the next preview need not
+        with self._lock:
+            waiting = list(self._waiting.values())
+            self._waiting.clear()
+        for scene in waiting:
+            self._compile_kernel(scene)
+
+    def after_image(self, scene: Scene) -> None:
+        """A `scene` image was sent: compile its packet kernel in the background for the next one, once."""
+        from fsurf.march import packets
+
+        if not self.enabled or scene.method != "robust" or scene.equation is None:
+            return
+        key = (scene.equation.text, tuple(scene.equation.parameters), scene.bounds)
+        with self._lock:
+            if key in self._asked or key in self._waiting:
+                return
+            if not packets.ENTRY.cached():
+                self._waiting[key] = scene
+                while len(self._waiting) > self.KEPT:
+                    self._waiting.popitem(last=False)
+                return
+            self._asked.add(key)
+        self._compile_kernel(scene)
+
+    def _compile_kernel(self, scene: Scene) -> None:
+        from fsurf.fourier.spec import resolve_boxes
+        from fsurf.march import packets
+
+        key = (scene.equation.text, tuple(scene.equation.parameters), scene.bounds)
+        with self._lock:
+            self._asked.add(key)
+        try:
+            started = packets.compile_for_next_image(scene)
+        except FsurfError:  # a packet kernel that cannot be made leaves previews marching a ray at a time
+            return
+        if started:
+            expr = resolve_boxes(scene.equation.expr, scene.bounds)
+            with self._lock:
+                self._started.append((expr, tuple(scene.equation.parameters), scene.equation.text))
+
+    def wait(self, timeout: float = 600) -> None:
+        """Until the packet marcher and the kernels asked for are compiled (tests, the benchmark)."""
+        from fsurf.kernels import packet as packet_kernels
+
+        if self._thread is not None:
+            self._thread.join(timeout)
+        with self._lock:
+            started = list(self._started)
+        for expr, parameters, text in started:
+            packet_kernels.compile_in_background(expr, parameters, text).result(timeout)
+
+    def stop(self) -> None:
+        """The server stops: a child still compiling is ended (it would only fill the cache)."""
+        with self._lock:
+            self._stopped = True
+            child = self._child
+        if child is not None and child.poll() is None:
+            child.kill()
+        if self._thread is not None:
+            self._thread.join(timeout=30)
 
 
 # --- the worker -------------------------------------------------------------------
@@ -551,6 +682,7 @@ class View:
         limits: Limits | None = None,
         token: str | None = None,
         port: int = 0,
+        packets: bool = True,
     ):
         self.script = DEFAULT_SCRIPT if script is None else script
         self.name = name  # files the page saves are called NAME.png, NAME.fsurf ...
@@ -561,6 +693,7 @@ class View:
         self.port = port
         self.mesher = find_mesher()
         self.renderer: Renderer | None = None
+        self.packets = PacketPath(enabled=packets)  # previews in packets of rays, from an equation's second image
         self._parsed: OrderedDict[tuple, Parsed | FsurfError] = OrderedDict()
         self._parsed_lock = threading.Lock()
         self._static = {name: _static_file(name) for name in STATIC}
@@ -596,11 +729,13 @@ class View:
                 # the start-up render: preview-sized, with the scene's own method and the previews', so
                 # what both need is compiled while the browser opens
                 self.renderer.submit(Job(Request("render", 0, self.script, quality="start"), _Nobody(self)))
+                self.packets.start()  # the packet marcher, where this machine lacks it: in a child process
                 if ready is not None:
                     ready(self)
                 await (stop if stop is not None else asyncio.get_running_loop().create_future())
         finally:
             self.renderer.stop()
+            self.packets.stop()
 
     def _http(self, connection, request):
         """Every HTTP request: the token first, then the page, a static file or the socket."""
@@ -713,6 +848,7 @@ class View:
                 preview = view_scene(parsed.scene, dataclasses.replace(request, quality="preview"), self.limits)
                 if preview.method != scene.method:
                     render_scene(preview, progress=check)
+                self.packets.after_image(preview)
             if request.kind == "save":
                 self._save_image(job, result)
                 return
@@ -742,6 +878,7 @@ class View:
                 "camera": orbit_of(scene.camera),
             }
             page.send_binary(header, png)
+            self.packets.after_image(scene)  # its next preview (or robust image) marches in packets
         except Stale:
             page.send_json({"type": "cancelled", "id": request.id})
         except FsurfError as err:

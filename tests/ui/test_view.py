@@ -171,7 +171,7 @@ def test_a_preview_marches_robust_and_the_full_image_the_scenes_method(client, t
     assert client.render(script + "\nmethod monotone", camera=CAMERA, quality="preview")[0]["method"] == "monotone"
 
 
-def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch):
+def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, view, monkeypatch):
     """After a script's first preview, a new parameter value or camera renders with the same parsed scene and code."""
     from numba.core.dispatcher import Dispatcher
 
@@ -179,6 +179,7 @@ def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch
 
     script = "a := -0.1\nsin(x) sin(y) sin(z) = a\nbounds -5:5\nsize 64x48"
     assert client.render(script, camera=CAMERA, params={"a": -0.1}, quality="preview")[0]["type"] == "image"
+    view.packets.wait()  # the packet kernel the first preview asked for (test_previews_march_in_packets...)
     calls = []
 
     def counting(name, function):
@@ -193,6 +194,50 @@ def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch
         header, _ = client.render(script, camera=camera, params={"a": value}, quality="preview")
         assert header["type"] == "image" and header["camera"]["theta"] == camera["theta"]
     assert calls == []
+
+
+def test_previews_march_in_packets_after_an_equations_first_image(client, view, monkeypatch):
+    """The first preview of an equation asks for its packet kernel in the background; the next ones march with it."""
+    from fsurf.march import packets
+
+    asked, marched = [], []
+    monkeypatch.setattr(
+        packets, "compile_for_next_image", lambda s, real=packets.compile_for_next_image: asked.append(s) or real(s)
+    )
+    monkeypatch.setattr(packets, "march", lambda *a, real=packets.march, **k: marched.append(1) or real(*a, **k))
+    script = "b := 0.1\nsin(x) sin(y) sin(z) = b\nbounds -5:5\nsize 40x32"
+    assert client.render(script, camera=CAMERA, quality="preview")[0]["type"] == "image"
+    assert [(s.equation.text, s.method) for s in asked] == [("sin(x) sin(y) sin(z) = b", "robust")]
+    view.packets.wait()
+    marched.clear()
+    for theta in (50.0, 60.0):
+        header, _ = client.render(script, camera={**CAMERA, "theta": theta}, params={"b": 0.2}, quality="preview")
+        assert header["type"] == "image" and header["method"] == "robust"
+    assert len(marched) == 2 and len(asked) == 1  # once per equation
+
+
+def test_the_packet_marcher_compiles_in_a_child_where_the_machine_lacks_it(monkeypatch):
+    """Where `fsurf warmup` has not run the packet marcher compiles in a child process; the kernels wait for it."""
+    from fsurf.march import packets
+
+    cold, asked, children = [True], [], []
+    monkeypatch.setattr(packets.ENTRY, "cached", lambda: not cold[0])
+    monkeypatch.setattr(packets, "compile_for_next_image", lambda scene: asked.append(scene) or False)
+    real_popen = viewer.subprocess.Popen
+    monkeypatch.setattr(
+        viewer.subprocess, "Popen", lambda *a, **k: children.append(a[0]) or real_popen(*a, **k)
+    )  # the child is real: it loads the packet marcher from numba's cache (or compiles it there)
+    path = viewer.PacketPath()
+    scene = scene_from_text("sin(x) sin(y) sin(z) = -0.1; method robust; size 16x16")
+    path.after_image(scene)
+    assert asked == []  # no packet marcher yet: the kernel waits
+    assert path.start()
+    path.wait()
+    path.stop()
+    assert len(children) == 1 and packets.ENTRY.name in children[0][-1]
+    assert asked == [scene]
+    cold[0] = False
+    assert not viewer.PacketPath().start()  # compiled: nothing to start
 
 
 def test_errors_are_located_with_the_caret(client):
