@@ -15,6 +15,8 @@ render is cancelled, through `render_scene`'s progress callback, when a
 newer request arrives. Previews (at most PREVIEW_SIDE pixels a side, aa 1,
 a certified scene's marched with robust: PREVIEW_METHOD) are let finish, so
 a drag streams frames at the speed renders take, each of the newest camera.
+A finished render's PNG is made and sent on a thread of its own
+(Finisher), so the worker starts the next render at once.
 Kernels never recompile for a camera or parameter change: parameters are
 runtime values, and the parsed scene is kept per script. After an
 equation's first image its packet kernel compiles in the background
@@ -42,6 +44,7 @@ import json
 import logging
 import math
 import os
+import queue
 import secrets
 import struct
 import subprocess
@@ -612,6 +615,39 @@ class Renderer:
                     self.done += 1
 
 
+class Finisher:
+    """One thread that turns finished renders into the page's images: the PNG and the send.
+
+    So the worker starts the next render as soon as one is marched and
+    shaded: while dragging, the previous frame's PNG (10-15 ms of one core)
+    and the page's decoding overlap the next frame's march instead of
+    leaving the worker idle. At most one render waits here; the worker
+    waits for room (a render is a few hundred KB of arrays).
+    """
+
+    def __init__(self):
+        self._queue: queue.Queue = queue.Queue(maxsize=1)
+        self._thread = threading.Thread(target=self._work, name="fsurf-view-png", daemon=True)
+        self._thread.start()
+
+    def put(self, task: Callable[[], None]) -> None:
+        self._queue.put(task)
+
+    def _work(self) -> None:
+        while True:
+            task = self._queue.get()
+            if task is None:
+                return
+            try:
+                task()
+            except Exception:  # never let one image end the finisher
+                log.error("sending an image failed:\n%s", traceback.format_exc())
+
+    def stop(self) -> None:
+        self._queue.put(None)
+        self._thread.join(timeout=30)
+
+
 # --- one page -----------------------------------------------------------------
 
 
@@ -693,6 +729,7 @@ class View:
         self.port = port
         self.mesher = find_mesher()
         self.renderer: Renderer | None = None
+        self.finisher: Finisher | None = None
         self.packets = PacketPath(enabled=packets)  # previews in packets of rays, from an equation's second image
         self._parsed: OrderedDict[tuple, Parsed | FsurfError] = OrderedDict()
         self._parsed_lock = threading.Lock()
@@ -711,6 +748,7 @@ class View:
         """Serve until `stop` completes (or forever); `ready(view)` hears once the port is open."""
         from websockets.asyncio.server import serve
 
+        self.finisher = Finisher()
         self.renderer = Renderer(self._run_job)
         quiet = logging.getLogger("fsurf.view.websockets")  # handshake noise (port scans, garbage) stays quiet
         quiet.setLevel(logging.CRITICAL)
@@ -735,6 +773,7 @@ class View:
                 await (stop if stop is not None else asyncio.get_running_loop().create_future())
         finally:
             self.renderer.stop()
+            self.finisher.stop()
             self.packets.stop()
 
     def _http(self, connection, request):
@@ -854,9 +893,23 @@ class View:
                 return
             if job.cancelled:  # during its last chunk
                 raise Stale
-            encoding = time.perf_counter()
+            render_cpu_s = time.process_time() - cpu_began
+            # the PNG and the send on the finisher's thread, while this one renders the next request
+            self.finisher.put(functools.partial(self._send_image, job, scene, result, began, render_s, render_cpu_s))
+        except Stale:
+            page.send_json({"type": "cancelled", "id": request.id})
+        except FsurfError as err:
+            self._send_error(job, err)
+
+    def _send_image(self, job: Job, scene: Scene, result, began: float, render_s: float, render_cpu_s: float) -> None:
+        """A render as the page's image (on the finisher's thread): the PNG, the header of where its time went."""
+        request, page = job.request, job.page
+        try:
+            if job.cancelled:  # while it waited for the finisher
+                raise Stale
+            encoding, encoding_cpu = time.perf_counter(), time.thread_time()
             png = page_png(result.rgba)
-            encode_s = time.perf_counter() - encoding
+            encode_s, encode_cpu_s = time.perf_counter() - encoding, time.thread_time() - encoding_cpu
             page.keep_for_picking(request.id, result)
             stats = result.stats
             header = {  # times for the benchmark: where a frame's time went on the server
@@ -872,7 +925,9 @@ class View:
                 "shade_ms": round(1000 * stats["shade_s"], 1),
                 "encode_ms": round(1000 * encode_s, 1),
                 "server_ms": round(1000 * (time.perf_counter() - job.received), 1),
-                "cpu_ms": round(1000 * (time.process_time() - cpu_began), 1),  # the whole process's, every thread
+                # the process's CPU (every thread) from taking the request to the render's end, and the PNG's; the
+                # former includes what the finisher spent on the previous image meanwhile
+                "cpu_ms": round(1000 * (render_cpu_s + encode_cpu_s), 1),
                 "method": scene.method,  # a preview's may differ from the scene's (PREVIEW_METHOD)
                 "solver": stats.get("solver", ""),
                 "camera": orbit_of(scene.camera),
@@ -882,11 +937,18 @@ class View:
         except Stale:
             page.send_json({"type": "cancelled", "id": request.id})
         except FsurfError as err:
-            if err.text is None:
-                err.located(request.script)
-            message = {"type": "error", "id": request.id, "message": err.message, "text": str(err)}
-            message.update(line=err.line, column=err.column)
-            page.send_json(message)
+            self._send_error(job, err)
+        except Exception:  # as the worker answers its own failures
+            log.error("sending an image failed:\n%s", traceback.format_exc())
+            page.send_json({"type": "error", "id": request.id, "message": "internal error (see the server log)"})
+
+    @staticmethod
+    def _send_error(job: Job, err: FsurfError) -> None:
+        if err.text is None:
+            err.located(job.request.script)
+        message = {"type": "error", "id": job.request.id, "message": err.message, "text": str(err)}
+        message.update(line=err.line, column=err.column)
+        job.page.send_json(message)
 
     def _save_image(self, job: Job, result) -> None:
         fmt = job.request.format

@@ -462,6 +462,49 @@ def test_the_script_compiles_before_the_page_asks(monkeypatch):
         assert not v.pages
 
 
+def test_the_next_render_starts_while_the_last_image_is_encoded(monkeypatch):
+    """The PNG and the send run beside the worker: a preview asked for meanwhile renders at once; requests that
+    arrive during that render wait, and only the newest of them is rendered after it."""
+    import importlib
+
+    module = importlib.import_module("fsurf.render")
+    rendering, encoding, release, second, hold = [], threading.Event(), threading.Event(), threading.Event(), []
+    real_render, real_png = module.render_scene, viewer.page_png
+
+    def render(scene, **kw):
+        rendering.append(scene.env.parameters["a"])
+        if scene.env.parameters["a"] == 1.1:  # the second request's render: held while newer ones arrive
+            second.set()
+            hold.append(release.wait(60))
+        return real_render(scene, **kw)
+
+    def slow_png(rgba):
+        if not release.is_set():
+            encoding.set()
+            release.wait(60)
+        return real_png(rgba)
+
+    script = "a := 1.5\nx^2 + y^2 + z^2 = a^2\nbounds -3:3\nsize 24x24"
+    with viewer.running(script) as v:
+        deadline = time.time() + 300
+        while v.renderer.done < 1 and time.time() < deadline:  # the start-up render, whose PNG nobody waits for
+            time.sleep(0.05)
+        monkeypatch.setattr(module, "render_scene", render)
+        monkeypatch.setattr(viewer, "page_png", slow_png)
+        with Client(v) as c:
+            first = c.send(script=script, camera=CAMERA, params={"a": 1.0}, quality="preview")
+            assert encoding.wait(60)  # the first image's PNG is being made, and held
+            c.send(script=script, camera=CAMERA, params={"a": 1.1}, quality="preview")
+            assert second.wait(10)  # rendered while the first image is still being encoded
+            for a in (1.2, 1.3):  # while the second renders: 1.2 is dropped for 1.3
+                last = c.send(script=script, camera=CAMERA, params={"a": a}, quality="preview")
+            time.sleep(0.2)
+            release.set()
+            c.answer(last)
+    images = [m[0]["id"] for m in c.received if isinstance(m, tuple)]
+    assert images == [first, first + 1, last] and rendering == [1.0, 1.1, 1.3] and hold == [True]
+
+
 class FakePage:
     def __init__(self):
         self.view = type("V", (), {"limits": viewer.Limits(max_seconds=30)})()
