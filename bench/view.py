@@ -288,14 +288,24 @@ def run(
 def server_frames(frames: int = 20, log=print) -> list[Table]:
     """The server's work for one preview frame, without a browser: view_scene, render_scene and the PNG, as the
     worker does them for an orbiting camera and a moving parameter; CPU time (this process, every thread) and
-    wall time per frame, medians after three warm frames."""
+    wall time per frame, medians after three warm frames. After the first frame the equation's packet kernel is
+    asked for (and waited for), as the server does (fsurf.ui.view.PacketPath)."""
     from pathlib import Path
 
+    from fsurf.march import packets
     from fsurf.render import render_scene
+
+    marched = []  # frames marched in packets of rays
+    real_march = packets.march
+
+    def counted(*args, **kw):
+        marched.append(1)
+        return real_march(*args, **kw)
 
     columns = [
         Column("scene", "scene"),
         Column("method", "preview method"),
+        Column("packets", "in packets"),
         Column("cpu_ms", "CPU ms/frame", ".0f"),
         Column("wall_ms", "wall ms/frame", ".0f"),
         Column("png_ms", "PNG CPU ms", ".1f"),
@@ -303,6 +313,8 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
     ]
     distances = {"eggcrate": 20.0, "torus": 6.0}
     rows = []
+    path = viewer.PacketPath()
+    path.start()  # where this machine lacks the packet marcher: compiled in a child process, waited for below
     for name, template in SCENES.items():
         before = load()
         text = template.format(n=SIZE)
@@ -317,9 +329,18 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
             )
             cpu_start, start = time.process_time(), time.perf_counter()
             scene = viewer.view_scene(parsed.scene, request, viewer.Limits())
-            result = render_scene(scene)
+            packets.march = counted
+            try:
+                result = render_scene(scene)
+            finally:
+                packets.march = real_march
             encoding = time.process_time()
             viewer.page_png(result.rgba)
+            if step == 0:
+                path.after_image(scene)
+                path.wait()
+            if step == 2:
+                marched.clear()
             if step >= 3:
                 png.append(1000 * (time.process_time() - encoding))
                 cpu.append(1000 * (time.process_time() - cpu_start))
@@ -328,13 +349,19 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
             {
                 "scene": name,
                 "method": scene.method,
+                "packets": f"{len(marched)} of {frames}",
                 "cpu_ms": statistics.median(cpu),
                 "wall_ms": statistics.median(wall),
                 "png_ms": statistics.median(png),
                 "load": f"{before} → {load()}",
             }
         )
-    notes = [f"{frames} frames of {viewer.PREVIEW_SIDE}² per scene, each of a new camera and parameter value."]
+    path.stop()
+    notes = [
+        f"{frames} frames of {viewer.PREVIEW_SIDE}² per scene, each of a new camera and parameter value; in packets: "
+        "the frames the robust march stepped in packets of rays (fsurf.march.packets), once the equation's packet "
+        "kernel was compiled after its first frame, as fsurf view does."
+    ]
     return [Table("fsurf view's server alone: one preview frame", columns, rows, notes)]
 
 
