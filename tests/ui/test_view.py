@@ -759,3 +759,5 @@ def test_the_benchmarks_server_frames():
     (table,) = bench_view.server_frames(frames=1, log=lambda *a: None)
     assert [(row["scene"], row["method"]) for row in table.rows] == [("eggcrate", "robust"), ("torus", "robust")]
     assert all(row["cpu_ms"] > 0 and row["wall_ms"] > 0 and row["png_ms"] > 0 for row in table.rows)
+    # the eggcrate's frames march in packets once its packet kernel is compiled; the torus is solved as a polynomial
+    assert [row["packets"] for row in table.rows] == ["1 of 1", "0 of 1"]
