@@ -643,6 +643,12 @@ class Finisher:
             except Exception:  # never let one image end the finisher
                 log.error("sending an image failed:\n%s", traceback.format_exc())
 
+    def flush(self, timeout: float = 600) -> None:
+        """Until what was handed over before this call is sent (tests)."""
+        done = threading.Event()
+        self._queue.put(done.set)
+        done.wait(timeout)
+
     def stop(self) -> None:
         self._queue.put(None)
         self._thread.join(timeout=30)
@@ -737,6 +743,11 @@ class View:
         self._index = _static_file("index.html").decode()
         self.pages: set[Page] = set()
         self.sockets: list = []
+
+    def wait_for_packets(self, timeout: float = 600) -> None:
+        """Until the images sent so far have asked for their packet kernels and those are compiled (tests)."""
+        self.finisher.flush(timeout)
+        self.packets.wait(timeout)
 
     @property
     def url(self) -> str:

@@ -179,7 +179,7 @@ def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, view, monke
 
     script = "a := -0.1\nsin(x) sin(y) sin(z) = a\nbounds -5:5\nsize 64x48"
     assert client.render(script, camera=CAMERA, params={"a": -0.1}, quality="preview")[0]["type"] == "image"
-    view.packets.wait()  # the packet kernel the first preview asked for (test_previews_march_in_packets...)
+    view.wait_for_packets()  # the packet kernel the first preview asked for (test_previews_march_in_packets...)
     calls = []
 
     def counting(name, function):
@@ -207,8 +207,8 @@ def test_previews_march_in_packets_after_an_equations_first_image(client, view, 
     monkeypatch.setattr(packets, "march", lambda *a, real=packets.march, **k: marched.append(1) or real(*a, **k))
     script = "b := 0.1\nsin(x) sin(y) sin(z) = b\nbounds -5:5\nsize 40x32"
     assert client.render(script, camera=CAMERA, quality="preview")[0]["type"] == "image"
+    view.wait_for_packets()  # the kernel is asked for once the image is sent, and compiles in the background
     assert [(s.equation.text, s.method) for s in asked] == [("sin(x) sin(y) sin(z) = b", "robust")]
-    view.packets.wait()
     marched.clear()
     for theta in (50.0, 60.0):
         header, _ = client.render(script, camera={**CAMERA, "theta": theta}, params={"b": 0.2}, quality="preview")
