@@ -277,7 +277,8 @@ def run(
         "worker idle: from the worker's previous job to this one; "
         "queued: the request waited for the worker's previous render; render = march + shade + the rest of "
         "render_scene; server CPU: its process's CPU time (all its threads) from the worker taking the request to "
-        f"the image sent (the server ran in {where}); input, socket: the page's input "
+        "the render's end, plus the PNG's on its own thread (the former includes the previous frame's PNG where the "
+        f"two overlapped; the server ran in {where}); input, socket: the page's input "
         "to the image's arrival less the server's time; decode, draw: arrival to the frame that draws it.",
         "CPU cores: CPU seconds per second of the drag, of the server's process and of Chromium's processes with "
         "chromedriver (which relays each mouse move); the machine has 2.",

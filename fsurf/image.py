@@ -39,8 +39,8 @@ from fsurf.atomic import atomic_path, check_folder
 from fsurf.colour import srgb_decode, srgb_encode
 from fsurf.errors import FsurfError
 
-# OpenImageIO's format name for each extension we write (matched lower-case).
 PNG_FILTER_NONE = 0x08  # libpng's PNG_FILTER_NONE, as OpenImageIO's "png:filter" takes it
+# OpenImageIO's format name for each extension we write (matched lower-case).
 _FORMATS = {".png": "png", ".exr": "openexr", ".tif": "tiff", ".tiff": "tiff", ".jpg": "jpeg", ".jpeg": "jpeg"}
 _OIIO_TYPES = {np.uint8: "uint8", np.uint16: "uint16", np.float32: "float"}
 _JPEG_QUALITY = "jpeg:95"

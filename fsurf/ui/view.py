@@ -385,7 +385,7 @@ class PacketPath:
     does, each equation's packet kernel is compiled in a background thread
     after its first image (`packets.compile_for_next_image`), and where `fsurf
     warmup` has not compiled the packet marcher yet, it is compiled once, in a
-    child process at low priority (a minute of one core, once per machine;
+    child process at low priority (half a minute of one core, once per machine;
     in-process it would hold numba's compiler lock, and much of the GIL, from
     the server). Until then previews march a ray at a time, as before; the
     pixels are the same to rounding. The eggcrate's 256² preview marched in
@@ -435,6 +435,11 @@ class PacketPath:
         if self._child.returncode != 0:
             if not self._stopped:
                 log.warning("the packet marcher did not compile; previews march a ray at a time:\n%s", stderr[-2000:])
+            return
+        if not packets.ENTRY.cached():  # never compiled here: that would hold numba's compiler lock from renders
+            log.warning(
+                "the packet marcher compiled in a child is not in this process's cache; previews march a ray at a time"
+            )
             return
         packets.ENTRY.load()  # from the cache the child filled: so the next preview need not
         with self._lock:

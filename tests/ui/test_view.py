@@ -220,13 +220,16 @@ def test_the_packet_marcher_compiles_in_a_child_where_the_machine_lacks_it(monke
     """Where `fsurf warmup` has not run the packet marcher compiles in a child process; the kernels wait for it."""
     from fsurf.march import packets
 
-    cold, asked, children = [True], [], []
-    monkeypatch.setattr(packets.ENTRY, "cached", lambda: not cold[0])
-    monkeypatch.setattr(packets, "compile_for_next_image", lambda scene: asked.append(scene) or False)
+    asked, children = [], []
     real_popen = viewer.subprocess.Popen
-    monkeypatch.setattr(
-        viewer.subprocess, "Popen", lambda *a, **k: children.append(a[0]) or real_popen(*a, **k)
-    )  # the child is real: it loads the packet marcher from numba's cache (or compiles it there)
+
+    def popen(*args, **kw):  # the child is real: it loads the packet marcher from numba's cache, or compiles it there
+        children.append(real_popen(*args, **kw))
+        return children[-1]
+
+    monkeypatch.setattr(viewer.subprocess, "Popen", popen)
+    monkeypatch.setattr(packets.ENTRY, "cached", lambda: bool(children) and children[0].poll() == 0)  # once it is done
+    monkeypatch.setattr(packets, "compile_for_next_image", lambda scene: asked.append(scene) or False)
     path = viewer.PacketPath()
     scene = scene_from_text("sin(x) sin(y) sin(z) = -0.1; method robust; size 16x16")
     path.after_image(scene)
@@ -234,9 +237,8 @@ def test_the_packet_marcher_compiles_in_a_child_where_the_machine_lacks_it(monke
     assert path.start()
     path.wait()
     path.stop()
-    assert len(children) == 1 and packets.ENTRY.name in children[0][-1]
+    assert len(children) == 1 and packets.ENTRY.name in children[0].args[-1] and children[0].returncode == 0
     assert asked == [scene]
-    cold[0] = False
     assert not viewer.PacketPath().start()  # compiled: nothing to start
 
 
