@@ -171,7 +171,7 @@ def test_a_preview_marches_robust_and_the_full_image_the_scenes_method(client, t
     assert client.render(script + "\nmethod monotone", camera=CAMERA, quality="preview")[0]["method"] == "monotone"
 
 
-def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch):
+def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, view, monkeypatch):
     """After a script's first preview, a new parameter value or camera renders with the same parsed scene and code."""
     from numba.core.dispatcher import Dispatcher
 
@@ -179,6 +179,7 @@ def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch
 
     script = "a := -0.1\nsin(x) sin(y) sin(z) = a\nbounds -5:5\nsize 64x48"
     assert client.render(script, camera=CAMERA, params={"a": -0.1}, quality="preview")[0]["type"] == "image"
+    view.wait_for_packets()  # the packet kernel the first preview asked for (test_previews_march_in_packets...)
     calls = []
 
     def counting(name, function):
@@ -193,6 +194,52 @@ def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, monkeypatch
         header, _ = client.render(script, camera=camera, params={"a": value}, quality="preview")
         assert header["type"] == "image" and header["camera"]["theta"] == camera["theta"]
     assert calls == []
+
+
+def test_previews_march_in_packets_after_an_equations_first_image(client, view, monkeypatch):
+    """The first preview of an equation asks for its packet kernel in the background; the next ones march with it."""
+    from fsurf.march import packets
+
+    asked, marched = [], []
+    monkeypatch.setattr(
+        packets, "compile_for_next_image", lambda s, real=packets.compile_for_next_image: asked.append(s) or real(s)
+    )
+    monkeypatch.setattr(packets, "march", lambda *a, real=packets.march, **k: marched.append(1) or real(*a, **k))
+    script = "b := 0.1\nsin(x) sin(y) sin(z) = b\nbounds -5:5\nsize 40x32"
+    assert client.render(script, camera=CAMERA, quality="preview")[0]["type"] == "image"
+    view.wait_for_packets()  # the kernel is asked for once the image is sent, and compiles in the background
+    assert [(s.equation.text, s.method) for s in asked] == [("sin(x) sin(y) sin(z) = b", "robust")]
+    marched.clear()
+    for theta in (50.0, 60.0):
+        header, _ = client.render(script, camera={**CAMERA, "theta": theta}, params={"b": 0.2}, quality="preview")
+        assert header["type"] == "image" and header["method"] == "robust"
+    assert len(marched) == 2 and len(asked) == 1  # once per equation
+
+
+def test_the_packet_marcher_compiles_in_a_child_where_the_machine_lacks_it(monkeypatch):
+    """Where `fsurf warmup` has not run the packet marcher compiles in a child process; the kernels wait for it."""
+    from fsurf.march import packets
+
+    asked, children = [], []
+    real_popen = viewer.subprocess.Popen
+
+    def popen(*args, **kw):  # the child is real: it loads the packet marcher from numba's cache, or compiles it there
+        children.append(real_popen(*args, **kw))
+        return children[-1]
+
+    monkeypatch.setattr(viewer.subprocess, "Popen", popen)
+    monkeypatch.setattr(packets.ENTRY, "cached", lambda: bool(children) and children[0].poll() == 0)  # once it is done
+    monkeypatch.setattr(packets, "compile_for_next_image", lambda scene: asked.append(scene) or False)
+    path = viewer.PacketPath()
+    scene = scene_from_text("sin(x) sin(y) sin(z) = -0.1; method robust; size 16x16")
+    path.after_image(scene)
+    assert asked == []  # no packet marcher yet: the kernel waits
+    assert path.start()
+    path.wait()
+    path.stop()
+    assert len(children) == 1 and packets.ENTRY.name in children[0].args[-1] and children[0].returncode == 0
+    assert asked == [scene]
+    assert not viewer.PacketPath().start()  # compiled: nothing to start
 
 
 def test_errors_are_located_with_the_caret(client):
@@ -415,6 +462,49 @@ def test_the_script_compiles_before_the_page_asks(monkeypatch):
         marched = [(s.equation.text, s.method) for s in rendered]
         assert marched == [("x^2 + y^2 + z^2 = 3.0625", "certified"), ("x^2 + y^2 + z^2 = 3.0625", "robust")]
         assert not v.pages
+
+
+def test_the_next_render_starts_while_the_last_image_is_encoded(monkeypatch):
+    """The PNG and the send run beside the worker: a preview asked for meanwhile renders at once; requests that
+    arrive during that render wait, and only the newest of them is rendered after it."""
+    import importlib
+
+    module = importlib.import_module("fsurf.render")
+    rendering, encoding, release, second, hold = [], threading.Event(), threading.Event(), threading.Event(), []
+    real_render, real_png = module.render_scene, viewer.page_png
+
+    def render(scene, **kw):
+        rendering.append(scene.env.parameters["a"])
+        if scene.env.parameters["a"] == 1.1:  # the second request's render: held while newer ones arrive
+            second.set()
+            hold.append(release.wait(60))
+        return real_render(scene, **kw)
+
+    def slow_png(rgba):
+        if not release.is_set():
+            encoding.set()
+            release.wait(60)
+        return real_png(rgba)
+
+    script = "a := 1.5\nx^2 + y^2 + z^2 = a^2\nbounds -3:3\nsize 24x24"
+    with viewer.running(script) as v:
+        deadline = time.time() + 300
+        while v.renderer.done < 1 and time.time() < deadline:  # the start-up render, whose PNG nobody waits for
+            time.sleep(0.05)
+        monkeypatch.setattr(module, "render_scene", render)
+        monkeypatch.setattr(viewer, "page_png", slow_png)
+        with Client(v) as c:
+            first = c.send(script=script, camera=CAMERA, params={"a": 1.0}, quality="preview")
+            assert encoding.wait(60)  # the first image's PNG is being made, and held
+            c.send(script=script, camera=CAMERA, params={"a": 1.1}, quality="preview")
+            assert second.wait(10)  # rendered while the first image is still being encoded
+            for a in (1.2, 1.3):  # while the second renders: 1.2 is dropped for 1.3
+                last = c.send(script=script, camera=CAMERA, params={"a": a}, quality="preview")
+            time.sleep(0.2)
+            release.set()
+            c.answer(last)
+    images = [m[0]["id"] for m in c.received if isinstance(m, tuple)]
+    assert images == [first, first + 1, last] and rendering == [1.0, 1.1, 1.3] and hold == [True]
 
 
 class FakePage:
@@ -671,3 +761,5 @@ def test_the_benchmarks_server_frames():
     (table,) = bench_view.server_frames(frames=1, log=lambda *a: None)
     assert [(row["scene"], row["method"]) for row in table.rows] == [("eggcrate", "robust"), ("torus", "robust")]
     assert all(row["cpu_ms"] > 0 and row["wall_ms"] > 0 and row["png_ms"] > 0 for row in table.rows)
+    # the eggcrate's frames march in packets once its packet kernel is compiled; the torus is solved as a polynomial
+    assert [row["packets"] for row in table.rows] == ["1 of 1", "0 of 1"]
