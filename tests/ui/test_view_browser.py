@@ -131,6 +131,8 @@ def test_dragging_orbits_the_camera(driver, page, tmp_path):
     start = before["info"]["camera"]
     image = driver.find_element("id", "image")
     width = image.size["width"]
+    count_repaints = "window.repaints = 0; new MutationObserver(() => window.repaints++).observe(document.getElementById('backdrop'), {childList: true});"  # noqa: E501
+    driver.execute_script(count_repaints)
     actions = ActionChains(driver, duration=20)
     actions.move_to_element(image).click_and_hold()
     for _ in range(6):
@@ -143,6 +145,7 @@ def test_dragging_orbits_the_camera(driver, page, tmp_path):
     assert turned["phi"] == pytest.approx(start["phi"] + 30 * k)
     assert turned["distance"] == start["distance"] and turned["look_at"] == start["look_at"]
     assert any(entry["quality"] == "preview" for entry in driver.execute_script("return window.fsurfView.log"))
+    assert driver.execute_script("return window.repaints") == 0  # the editor is left alone while frames stream
     assert_page_draws_what_fsurf_render_writes(driver, tmp_path, SPHERE, state)
 
 
@@ -210,6 +213,7 @@ def test_errors_show_in_the_editor_with_the_caret(driver, page):
     editor.send_keys(Keys.CONTROL, Keys.END, Keys.NULL, Keys.BACKSPACE * 5, "= a")
     browser.wait(driver, "return window.fsurfView.state.shownId > 0 && !window.fsurfView.state.error")
     assert not box.is_displayed()
+    assert not driver.execute_script("return document.querySelectorAll('#backdrop .bad').length")
 
 
 def test_data_files_outside_the_folder_are_refused_on_the_page(driver, page):

@@ -243,7 +243,9 @@
     const entry = { ...header, inputAt: sent.inputAt, sentAt: sent.sentAt, arrivedAt, decodedAt, shownAt };
     log.push(entry);
     requestAnimationFrame(() => (entry.paintedAt = performance.now())); // the frame that draws it begins
-    if (header.id > state.errorId) {
+    if (header.id > state.errorId && state.error !== null) {
+      // an error is shown and this newer image clears it (otherwise the editor is left as it is: repainting
+      // its highlighted copy at every preview frame was layout work for nothing)
       state.error = null;
       errorBox.hidden = true;
       image.classList.remove("stale");
