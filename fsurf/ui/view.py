@@ -76,6 +76,11 @@ PNG_LEVEL = 0  # zlib level of the PNGs sent to the page (page_png)
 # left off: it saved 4 ms there, and it would compile an interval kernel for each new equation.
 PREVIEW_METHOD = {"certified": "robust"}
 PREVIEW_SWITCHES = {"skip_empty": 0}
+# a preview's depth tolerance, as a share of the scene's size (the scene's own, 1e-9 by default, where it is
+# looser): a 256² pixel spans about 1e-2 of it, and refining each hit 5 orders of magnitude past that took a
+# fifth of the eggcrate preview's march (7.4 against 9.6 evaluations a ray, 48 against 60 ms; its pixels
+# within 1e-5 of the full tolerance's). A runtime setting: nothing recompiles.
+PREVIEW_TOL = 1e-4
 PARSED_SCRIPTS = 16  # scripts whose parsed scenes are kept, newest first
 PICKABLE = 4  # renders per page whose depth is kept for double-click (8 bytes a pixel)
 DEFAULT_SCRIPT = "# the egg crate: drag to orbit, wheel to zoom, slide a\na := -0.1\nsin(x) sin(y) sin(z) = a\n"
@@ -328,6 +333,9 @@ def view_scene(base: Scene, request: Request, limits: Limits) -> Scene:
         scale = min(1.0, PREVIEW_SIDE / max(scene.width, scene.height))
         width, height = (max(1, round(n * scale)) for n in (scene.width, scene.height))
         scene = dataclasses.replace(scene, width=width, height=height, aa=1)
+        if request.quality == "preview":
+            tol = max(scene.march_settings().tol, PREVIEW_TOL * scene.size())
+            scene = dataclasses.replace(scene, settings={**scene.settings, "tol": tol})
         if request.quality == "preview" and scene.method in PREVIEW_METHOD:
             settings = {**scene.settings, **PREVIEW_SWITCHES}
             scene = dataclasses.replace(scene, method=PREVIEW_METHOD[scene.method], settings=settings)

@@ -171,6 +171,20 @@ def test_a_preview_marches_robust_and_the_full_image_the_scenes_method(client, t
     assert client.render(script + "\nmethod monotone", camera=CAMERA, quality="preview")[0]["method"] == "monotone"
 
 
+def test_a_preview_refines_its_hits_to_a_preview_tolerance():
+    """A preview's tol is PREVIEW_TOL of the scene's size (a 256² pixel spans about 1e-2 of it); the full image
+    keeps the scene's, and a scene whose own tol is looser keeps that in previews too."""
+    text = "sin(x) sin(y) sin(z) = -0.1\nbounds -5:5"
+    base = scene_from_text(text)
+    preview = viewer.view_scene(base, viewer.Request("render", 1, text, quality="preview"), viewer.Limits())
+    full = viewer.view_scene(base, viewer.Request("render", 2, text, quality="full"), viewer.Limits())
+    assert preview.march_settings().tol == pytest.approx(viewer.PREVIEW_TOL * base.size())
+    assert full.march_settings().tol == base.march_settings().tol < preview.march_settings().tol
+    loose = scene_from_text(text + "\nset tol=0.01")
+    looser = viewer.view_scene(loose, viewer.Request("render", 3, text, quality="preview"), viewer.Limits())
+    assert looser.march_settings().tol == 0.01
+
+
 def test_a_slider_move_or_a_drag_neither_parses_nor_compiles(client, view, monkeypatch):
     """After a script's first preview, a new parameter value or camera renders with the same parsed scene and code."""
     from numba.core.dispatcher import Dispatcher
