@@ -521,7 +521,7 @@ def _buffer(pixels: np.ndarray):
 # --- in memory ---------------------------------------------------------------
 
 
-def encode(rgba, ext: str = ".png", *, png_level: int | None = None) -> bytes:
+def encode(rgba, ext: str = ".png", *, png_level: int | None = None, quantised=None) -> bytes:
     """A render as the bytes of an image file, encoded in memory (on Linux; elsewhere via a temporary file).
 
     For the terminal graphics protocols (kitty, iTerm2), which take a PNG, and
@@ -535,7 +535,10 @@ def encode(rgba, ext: str = ".png", *, png_level: int | None = None) -> bytes:
     took to write a 256² frame, for bytes that are stored uncompressed anyway.
     """
     fmt = format_of("image" + ext)
-    pixels, channels = file_pixels(fmt, rgba)
+    if quantised is not None and fmt == "png":  # the 8-bit straight sRGB and alpha already made (shade.display_bytes)
+        pixels, channels = np.ascontiguousarray(quantised, dtype=np.uint8), ["R", "G", "B", "A"]
+    else:
+        pixels, channels = file_pixels(fmt, rgba)
     attrs = {}
     if png_level is not None and fmt == "png":
         attrs["png:compressionLevel"] = int(png_level)

@@ -26,7 +26,7 @@ import numpy as np
 from numba import prange, types
 
 from fsurf.colour import srgb_decode as srgb_to_linear
-from fsurf.jitcache import Entry
+from fsurf.jitcache import Entry, cached_jit
 
 AMBIENT = 0.10
 HEADLIGHT = 0.55
@@ -112,6 +112,42 @@ def shade(t: np.ndarray, grad: np.ndarray, directions: np.ndarray, basis, front=
         _flat(t, n, 1).reshape(n), _flat(grad, n, 3), _flat(directions, n, 3), key, *colours, fill, normal, rgba
     )
     return rgba.reshape(*shape, 4), normal.reshape(*shape, 3)
+
+
+_F32 = np.float32
+_KNEE, _SLOPE, _SCALE, _OFFSET, _POWER = _F32(0.0031308), _F32(12.92), _F32(1.055), _F32(0.055), _F32(1 / 2.4)
+
+
+@cached_jit(nogil=True, error_model="numpy")
+def _display_loop(rgba, out):
+    """fsurf.image's PNG conversion, pixel by pixel in float32 as NumPy computes it (see display_bytes)."""
+    zero, one, top, half = _F32(0.0), _F32(1.0), _F32(255.0), _F32(0.5)
+    for i in range(rgba.shape[0]):
+        a = rgba[i, 3]
+        a = zero if not a > zero else (one if a > one else a)  # NaN counts as 0
+        for c in range(3):
+            v = rgba[i, c] / a if a > zero else zero
+            v = zero if v != v else (zero if v < zero else (one if v > one else v))
+            e = _SLOPE * v if v <= _KNEE else _SCALE * max(v, _KNEE) ** _POWER - _OFFSET
+            out[i, c] = np.uint8(math.floor(e * top + half))
+        out[i, 3] = np.uint8(math.floor(a * top + half))
+
+
+def display_bytes(rgba: np.ndarray) -> np.ndarray:
+    """(H, W, 4) linear premultiplied float32 → (H, W, 4) uint8 straight sRGB and alpha, compiled.
+
+    What fsurf.image stores in a PNG, for fsurf view's page (`page_png`): the
+    same float32 steps as fsurf.image's NumPy passes (1/2.4 power and all),
+    in one loop, serial (it runs beside a render's parallel march) and a few
+    milliseconds at 256², where the NumPy passes took 10-15 of a frame's CPU.
+    A byte may differ by one where NumPy's float32 power rounds unlike
+    libm's (tests/test_shade.py checks that bound).
+    """
+    rgba = np.ascontiguousarray(rgba, dtype=np.float32)
+    h, w = rgba.shape[:2]
+    out = np.empty((h * w, 4), dtype=np.uint8)
+    _display_loop(rgba.reshape(h * w, 4), out)
+    return out.reshape(h, w, 4)
 
 
 def _flat(a: np.ndarray, n: int, width: int) -> np.ndarray:

@@ -82,3 +82,22 @@ def test_flat_and_strided_inputs(rays):
     np.testing.assert_array_equal(flat.reshape(whole.shape), whole)
     part, _ = shade.shade(t[3:20, 5:40], grad[3:20, 5:40], d[3:20, 5:40], basis)
     np.testing.assert_array_equal(part, whole[3:20, 5:40])
+
+
+def test_display_bytes_are_what_a_png_stores():
+    """fsurf view's compiled conversion (shade.display_bytes) against fsurf.image's NumPy passes: the same
+    bytes but where NumPy's float32 power rounds unlike libm's (one code value at most), edge values included."""
+    from fsurf import image
+    from fsurf.shade import display_bytes
+
+    rng = np.random.default_rng(3)
+    rgba = rng.uniform(-0.2, 1.3, (96, 96, 4)).astype(np.float32)
+    rgba[..., :3] *= np.clip(rgba[..., 3:], 0, 1)  # premultiplied, mostly
+    rgba[0, :, 0], rgba[1, :, 1], rgba[2, :, 2] = np.nan, np.inf, -np.inf
+    rgba[3, :, 3], rgba[4, :, 3], rgba[5, :, 3] = 0.0, 2.0, -1.0
+    rgba[6, :, :3] = np.linspace(0.0, 0.01, 96)[:, None]  # about the curve's knee
+    want, channels = image._display_pixels(rgba, "png")
+    got = display_bytes(rgba)
+    assert channels == ["R", "G", "B", "A"] and got.dtype == np.uint8 and got.shape == want.shape
+    differ = got.astype(int) - want.astype(int)
+    assert np.abs(differ).max() <= 1 and np.count_nonzero(differ) <= 0.001 * differ.size

@@ -364,11 +364,12 @@ def page_png(rgba) -> bytes:
     loopback: a 256² preview's PNG took 20 ms of CPU at level 0 with libpng's
     filters, against 24 at level 1 (loaded 2-core machine); unfiltered, the
     write itself is 1-3 ms and the float → sRGB bytes conversion (9-15 ms) is
-    most of what is left.
+    most of what is left; compiled (fsurf.shade.display_bytes), it is a few.
     """
     from fsurf import image
+    from fsurf.shade import display_bytes
 
-    return image.encode(rgba, ".png", png_level=PNG_LEVEL)
+    return image.encode(rgba, ".png", png_level=PNG_LEVEL, quantised=display_bytes(rgba))
 
 
 # --- meshes --------------------------------------------------
