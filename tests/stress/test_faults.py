@@ -48,6 +48,7 @@ def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path, tmp_path_factory)
     # other library starts one: BLAS is kept to the main thread
     env = {**os.environ, "NUMBA_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     env["MKL_NUM_THREADS"] = "1"
+    env["PYTHONFAULTHANDLER"] = "1"  # a render that does not stop is made to print where every thread is
     proc = subprocess.Popen(
         [*render, "--size", "2000x2000", "--aa", "3", "-o", str(out)],
         stdout=subprocess.PIPE,
@@ -60,7 +61,12 @@ def test_ctrl_c_leaves_no_partial_file_and_exits_130(tmp_path, tmp_path_factory)
         assert wait_for(lambda: threads(proc.pid) >= 2 or proc.poll() is not None, timeout=240)
         assert proc.poll() is None, "the render ended before it was interrupted"
         proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=120)
+        try:  # a chunk of rays ends in well under a second on an idle machine; minutes are a render that hangs
+            _, stderr = proc.communicate(timeout=240)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)  # faulthandler: every thread's stack on stderr
+            _, stderr = proc.communicate(timeout=60)
+            pytest.fail(f"Ctrl-C did not stop the render within 240 s; where its threads were:\n{stderr[-6000:]}")
     finally:
         proc.kill()
     assert proc.returncode == 130
