@@ -157,18 +157,25 @@ def narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, g):
     return max(flo, lo), min(fhi, hi)
 
 
-@_jit
-def _may_hold(interval, slope, narrow, params, grid, n, i0, i1, j0, j1, k0, k1):
-    """Whether G may be 0 in the cells [i0, i1) × [j0, j1) × [k0, k1) (F's bounds `narrowed` by ∇F's from
-    `slope` when `narrow`; `interval` gives F's alone)."""
-    xlo, xhi = _coord(grid, n, 0, i0), _coord(grid, n, 0, i1)
-    ylo, yhi = _coord(grid, n, 1, j0), _coord(grid, n, 1, j1)
-    zlo, zhi = _coord(grid, n, 2, k0), _coord(grid, n, 2, k1)
+@_jit(inline="always")
+def f_bounds(interval, slope, narrow, params, xlo, xhi, ylo, yhi, zlo, zhi):
+    """F's bounds over the box from `interval` (F's alone), `narrowed` by ∇F's from `slope` when `narrow` and
+    they allow 0 (the slope kernel is asked only then)."""
     r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
     flo, fhi = r[0], r[1]
     if narrow and flo <= 0.0 <= fhi:
         g = slope(xlo, xhi, ylo, yhi, zlo, zhi, params)
         flo, fhi = narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, g)
+    return flo, fhi
+
+
+@_jit
+def _may_hold(interval, slope, narrow, params, grid, n, i0, i1, j0, j1, k0, k1):
+    """Whether G may be 0 in the cells [i0, i1) × [j0, j1) × [k0, k1) (F's bounds as `f_bounds` gives them)."""
+    xlo, xhi = _coord(grid, n, 0, i0), _coord(grid, n, 0, i1)
+    ylo, yhi = _coord(grid, n, 1, j0), _coord(grid, n, 1, j1)
+    zlo, zhi = _coord(grid, n, 2, k0), _coord(grid, n, 2, k1)
+    flo, fhi = f_bounds(interval, slope, narrow, params, xlo, xhi, ylo, yhi, zlo, zhi)
     if not (flo <= fhi):
         return False  # undefined everywhere in the cells
     if grid[9] != 0.0:

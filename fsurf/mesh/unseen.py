@@ -25,7 +25,7 @@ from numba import njit, types
 
 from fsurf.jitcache import compiled_modules
 from fsurf.kernels.signatures import interval_type, surface_type
-from fsurf.mesh.cells import _config, _coord, _negative, _value, narrowed
+from fsurf.mesh.cells import _config, _coord, _negative, _value, f_bounds, narrowed
 
 DEPTH = 3  # levels below a cell: its smallest nodes are 1/8 of a cell a side
 GROUP = 4  # cells a side of the groups whose monotone axes are found first (one interval evaluation each)
@@ -34,13 +34,9 @@ GROUP = 4  # cells a side of the groups whose monotone axes are found first (one
 @njit(nogil=True, error_model="numpy")
 def _may_hold_box(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     """Whether G may be 0 in the box (fsurf.mesh.cells._may_hold for a box of any size, narrowed as there)."""
-    r = interval(xlo, xhi, ylo, yhi, zlo, zhi, params)
-    flo, fhi = r[0], r[1]
+    flo, fhi = f_bounds(interval, slope, True, params, xlo, xhi, ylo, yhi, zlo, zhi)
     if not (flo <= fhi):
         return False  # undefined everywhere in the box
-    if flo <= 0.0 <= fhi:
-        g = slope(xlo, xhi, ylo, yhi, zlo, zhi, params)
-        flo, fhi = narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, g)
     if grid[9] != 0.0:  # with the cap G = max(F, d), d ≤ 0 in the box and 0 on its faces
         on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
         return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5])

@@ -334,11 +334,11 @@ def view_scene(base: Scene, request: Request, limits: Limits) -> Scene:
         width, height = (max(1, round(n * scale)) for n in (scene.width, scene.height))
         scene = dataclasses.replace(scene, width=width, height=height, aa=1)
         if request.quality == "preview":
-            tol = max(scene.march_settings().tol, PREVIEW_TOL * scene.size())
-            scene = dataclasses.replace(scene, settings={**scene.settings, "tol": tol})
-        if request.quality == "preview" and scene.method in PREVIEW_METHOD:
-            settings = {**scene.settings, **PREVIEW_SWITCHES}
-            scene = dataclasses.replace(scene, method=PREVIEW_METHOD[scene.method], settings=settings)
+            settings = {**scene.settings, "tol": max(scene.march_settings().tol, PREVIEW_TOL * scene.size())}
+            method = scene.method
+            if method in PREVIEW_METHOD:
+                settings, method = {**settings, **PREVIEW_SWITCHES}, PREVIEW_METHOD[method]
+            scene = dataclasses.replace(scene, method=method, settings=settings)
     return scene
 
 
