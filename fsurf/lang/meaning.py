@@ -99,10 +99,10 @@ def _may_be_a_table(text: str) -> bool:
     )
 
 
-def _full(text, env, source, tree=None):
+def _full(text, env, source, tree=None, folder=None):
     from fsurf.lang.parse import parse as full_parse
 
-    return full_parse(text, env, source, tree=tree)
+    return full_parse(text, env, source, tree=tree, folder=folder)
 
 
 # --- keys -------------------------------------------------------------------------------------
@@ -316,15 +316,21 @@ def _replay(record: dict, parsed: _Parsed, key: str):
 
 
 class _Parsed:
-    """A text parsed in full (fsurf.lang.parse, with sympy) the first time something asks for an expression."""
+    """A text parsed in full (fsurf.lang.parse, with sympy) the first time something asks for an expression.
+
+    Relative data file names lead where they led when the text was read, not to
+    the current folder of that later time (a Dask worker reads a shipped scene
+    in its own folder, then goes back).
+    """
 
     def __init__(self, text: str, env: Env, source: str, tree):
         self.text, self.env, self.source, self.tree = text, env, source, tree
+        self.folder = os.getcwd()
         self._result = None
 
     def get(self):
         if self._result is None:
-            self._result = _full(self.text, self.env, self.source, self.tree)
+            self._result = _full(self.text, self.env, self.source, self.tree, self.folder)
         return self._result
 
 

@@ -111,12 +111,15 @@ _KEYWORD_TYPES = {k.upper() for k in _USAGE} - {"LOOKAT"}  # the grammar's termi
 _MAX_POWER = 4096  # largest exact number ** number
 
 
-def parse(text: str, env: Env | None = None, source: str = "<input>", tree: Tree | None = None):
+def parse(
+    text: str, env: Env | None = None, source: str = "<input>", tree: Tree | None = None, folder: str | None = None
+):
     """Parse a script: returns (statements, new Env); raises FsurfError.
 
     `env` holds earlier definitions and is not changed; the returned Env adds
     the definitions made in `text`, each seeing only those before it. `tree`:
     lark's tree of `text` when the caller has it already (fsurf.lang.meaning).
+    `folder`: where relative data file names lead (the current folder when None).
     """
     env = Env() if env is None else env
     fast = _plain_equation(text, env)
@@ -127,7 +130,7 @@ def parse(text: str, env: Env | None = None, source: str = "<input>", tree: Tree
     except UnexpectedInput as err:
         raise _syntax_error(err, text, source) from None
     _check_nesting(tree, text, source)
-    builder = _Builder(text, env, source)
+    builder = _Builder(text, env, source, os.getcwd() if folder is None else folder)
     statements = [builder.visit(statement) for statement in tree.children]
     return statements, builder.env
 
@@ -450,8 +453,9 @@ def _plural(n: int) -> str:
 class _Builder(Interpreter):
     """Turns statement trees into statements; one method per grammar alias."""
 
-    def __init__(self, text: str, env: Env, source: str):
+    def __init__(self, text: str, env: Env, source: str, folder: str):
         self.text, self.env, self.source = text, env, source
+        self.folder = folder  # where a relative fourier() file name leads
         self.scope: dict[str, sympy.Symbol] = {}  # function arguments in a body
         self._sizes: dict = {}  # sympy expression → (tree size, depth), for _check_size
         self._powers: dict = {}  # (base, exponent) → base^exponent: a long polynomial repeats a few
@@ -825,7 +829,7 @@ class _Builder(Interpreter):
         if not path.strip():
             raise self.fail(f"fourier needs a file name, written like: {_FOURIER_USAGE}", file_token)
         options = self._fourier_options(items)
-        asked = spec.FourierSpec(path, os.path.abspath(os.path.expanduser(path)), **options)
+        asked = spec.FourierSpec(path, os.path.abspath(os.path.join(self.folder, os.path.expanduser(path))), **options)
         try:
             files.load(asked.file, path)  # a bad file is reported here, at its name
         except FsurfError as err:

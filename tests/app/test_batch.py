@@ -137,9 +137,10 @@ def test_dask_sends_the_data_files_to_workers_elsewhere(cluster, tmp_path, monke
     np.save(tmp_path / "data" / "ball.npy", x**2 + y**2 + z**2)
     assert all(cwd != str(tmp_path) for cwd in client.run(os.getcwd).values())  # the workers cannot see data/
     task = batch.Task('fourier("data/ball.npy", box=-1:1) = 0.5; bounds -1:1; size 24x24; eye 3, 2, 4', key="f")
-    ((_, result),) = batch.run([task], scheduler=address)
-    assert_same(result, expected(task))
-    assert result.rgba[..., 3].any()
+    for _ in range(2):  # the second time, the workers read the scene's meaning from the record the first wrote
+        ((_, result),) = batch.run([task], scheduler=address)
+        assert_same(result, expected(task))
+        assert result.rgba[..., 3].any()
 
 
 @needs_dask

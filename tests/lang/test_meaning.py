@@ -109,6 +109,20 @@ def test_a_changed_data_file_changes_the_key(tmp_path):
     assert key_of(text) is None  # a missing file: parsed in full, which says so
 
 
+def test_a_relative_data_file_leads_where_it_led_when_the_text_was_read(fresh, tmp_path, monkeypatch):
+    import numpy as np
+
+    (tmp_path / "scene" / "data").mkdir(parents=True)
+    np.save(tmp_path / "scene" / "data" / "a.npy", np.arange(64.0).reshape(4, 4, 4))
+    text = 'fourier("data/a.npy", box=-1:1) = 20'
+    monkeypatch.chdir(tmp_path / "scene")
+    expected = full.parse(text)[0][0].expr
+    meaning.parse(text)  # parsed in full, the record written
+    (equation,), _ = meaning.parse(text)  # from the record: F waits for sympy
+    monkeypatch.chdir(tmp_path)  # elsewhere when F is first read (a Dask worker reading a shipped scene)
+    assert equation.expr == expected
+
+
 def test_a_damaged_or_mismatched_record_is_parsed_afresh(fresh):
     expected = full.parse(SCRIPT)[0]
     meaning.parse(SCRIPT)
