@@ -20,7 +20,7 @@ The goal (issue 21): a preview within 150 ms of the input and at least 10
 frames per second while dragging, for the eggcrate and the torus. The
 machine is shared, so the load average is reported beside each row, and
 the second table says where a preview's time went: the server's own
-figures (march, shading, PNG, the CPU seconds its process spent per
+figures (march, shading, the image bytes, the CPU seconds its process spent per
 frame, every thread) and the page's (the socket, decoding and drawing),
 and the CPU the server and the browser used per second of the drag.
 With --server, only the server's work per preview frame, without a
@@ -215,7 +215,7 @@ def run(
         Column("march_ms", "march ms", ".0f"),
         Column("shade_ms", "shade ms", ".0f"),
         Column("render_ms", "render ms", ".0f"),
-        Column("encode_ms", "PNG ms", ".1f"),
+        Column("encode_ms", "image bytes ms", ".1f"),
         Column("cpu_ms", "server CPU ms/frame", ".0f"),
         Column("to_server_ms", "input, socket ms", ".0f"),
         Column("page_ms", "decode, draw ms", ".0f"),
@@ -267,8 +267,8 @@ def run(
         f"Full images {SIZE}², previews {viewer.PREVIEW_SIDE}² at aa 1; goal: ≤ {GOAL_MS:.0f} ms from a slider step "
         f"to its preview, ≥ {GOAL_FPS:.0f} frames/s while dragging (mouse moves at {MOVE_HZ:.0f} Hz).",
         "Times are the page's: the input event's timeStamp to the animation frame that draws the decoded preview; "
-        "'its render' is the server's render_scene alone; the rest is the socket, the PNG, decoding and drawing, "
-        "and waiting for the worker (the second table).",
+        "'its render' is the server's render_scene alone; the rest is the socket, the image's bytes (a preview's "
+        "raw rows), drawing, and waiting for the worker (the second table).",
         f"{trials} slider steps and a {seconds:g} s drag per scene; Chromium, the server and the renders share the "
         "machine's cores with whatever else runs (the load column).",
     ]
@@ -277,7 +277,7 @@ def run(
         "worker idle: from the worker's previous job to this one; "
         "queued: the request waited for the worker's previous render; render = march + shade + the rest of "
         "render_scene; server CPU: its process's CPU time (all its threads) from the worker taking the request to "
-        "the render's end, plus the PNG's on its own thread (the former includes the previous frame's PNG where the "
+        "the render's end, plus the image bytes' on its own thread (the former includes the previous frame's where the "
         f"two overlapped; the server ran in {where}); input, socket: the page's input "
         "to the image's arrival less the server's time; decode, draw: arrival to the frame that draws it.",
         "CPU cores: CPU seconds per second of the drag, of the server's process and of Chromium's processes with "
@@ -287,8 +287,8 @@ def run(
 
 
 def server_frames(frames: int = 20, log=print) -> list[Table]:
-    """The server's work for one preview frame, without a browser: view_scene, render_scene and the PNG, as the
-    worker does them for an orbiting camera and a moving parameter; CPU time (this process, every thread) and
+    """The server's work for one preview frame, without a browser: view_scene, render_scene and the image's bytes,
+    as the worker does them for an orbiting camera and a moving parameter; CPU time (this process, every thread) and
     wall time per frame, medians after three warm frames. After the first frame the equation's packet kernel is
     asked for (and waited for), as the server does (fsurf.ui.view.PacketPath)."""
     from pathlib import Path
@@ -309,7 +309,7 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
         Column("packets", "in packets"),
         Column("cpu_ms", "CPU ms/frame", ".0f"),
         Column("wall_ms", "wall ms/frame", ".0f"),
-        Column("png_ms", "PNG CPU ms", ".1f"),
+        Column("bytes_ms", "image bytes CPU ms", ".1f"),
         Column("load", "load (1 min)"),
     ]
     distances = {"eggcrate": 20.0, "torus": 6.0}
@@ -321,7 +321,7 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
         text = template.format(n=SIZE)
         parsed = viewer.parse_script(text, Path.cwd(), False)
         value = parsed.scene.env.parameters[PARAMETER[name]]
-        cpu, wall, png = [], [], []
+        cpu, wall, encoded = [], [], []
         log(f"{name}: {frames} preview frames on the server alone")
         for step in range(frames + 3):
             camera = {"theta": 25.0 + 3 * step, "phi": -30.0, "distance": distances[name], "look_at": (0.0, 0.0, 0.0)}
@@ -336,14 +336,14 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
             finally:
                 packets.march = real_march
             encoding = time.process_time()
-            viewer.page_png(result.rgba)
+            viewer.page_image(result.rgba, "preview")
             if step == 0:
                 path.after_image(scene)
                 path.wait()
             if step == 2:
                 marched.clear()
             if step >= 3:
-                png.append(1000 * (time.process_time() - encoding))
+                encoded.append(1000 * (time.process_time() - encoding))
                 cpu.append(1000 * (time.process_time() - cpu_start))
                 wall.append(1000 * (time.perf_counter() - start))
         rows.append(
@@ -353,7 +353,7 @@ def server_frames(frames: int = 20, log=print) -> list[Table]:
                 "packets": f"{len(marched)} of {frames}",
                 "cpu_ms": statistics.median(cpu),
                 "wall_ms": statistics.median(wall),
-                "png_ms": statistics.median(png),
+                "bytes_ms": statistics.median(encoded),
                 "load": f"{before} → {load()}",
             }
         )

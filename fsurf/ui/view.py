@@ -6,7 +6,8 @@ WebSocket per page for renders. The page (fsurf/ui/static: HTML, JS and CSS,
 no build step, nothing fetched from elsewhere) sends the script, the orbit
 camera and the parameter values as JSON; the server answers with the
 parsed scene (its parameters, with slider ranges, and camera), errors
-located in the script, and PNG images.
+located in the script, and images: previews as raw 8-bit rows the page
+puts straight into its canvas, full images as the PNG `fsurf render` writes.
 
 Renders run on one worker thread (numba's parallel kernels already use
 every core, and must not be entered by two threads at once): each page's
@@ -15,7 +16,7 @@ render is cancelled, through `render_scene`'s progress callback, when a
 newer request arrives. Previews (at most PREVIEW_SIDE pixels a side, aa 1,
 a certified scene's marched with robust: PREVIEW_METHOD) are let finish, so
 a drag streams frames at the speed renders take, each of the newest camera.
-A finished render's PNG is made and sent on a thread of its own
+A finished render's bytes are made and sent on a thread of its own
 (Finisher), so the worker starts the next render at once.
 Kernels never recompile for a camera or parameter change: parameters are
 runtime values, and the parsed scene is kept per script. After an
@@ -357,6 +358,18 @@ def check_limits(scene: Scene, limits: Limits) -> None:
 # --- the images sent to the page ----------------------------------------------------------
 
 
+def page_image(rgba, quality: str) -> tuple[str, bytes]:
+    """A render as the page gets it: ("rgba", the raw bytes) for a preview, ("png", the PNG) for other images.
+
+    A drag streams previews, and each costs its encoding here and its
+    decoding in the browser; the full image the page saves and compares is
+    the PNG `fsurf render` writes.
+    """
+    if quality == "preview":
+        return "rgba", page_rgba(rgba)
+    return "png", page_png(rgba)
+
+
 def page_png(rgba) -> bytes:
     """A render as the PNG bytes the page shows: OpenImageIO's, as `fsurf render` writes them, stored.
 
@@ -370,6 +383,18 @@ def page_png(rgba) -> bytes:
     from fsurf.shade import display_bytes
 
     return image.encode(rgba, ".png", png_level=PNG_LEVEL, quantised=display_bytes(rgba))
+
+
+def page_rgba(rgba) -> bytes:
+    """A preview as the page draws it: the PNG's 8-bit straight sRGB and alpha, rows top to bottom, no PNG.
+
+    The page puts these bytes straight into its canvas (ImageData): no PNG to
+    make here, and in the browser no blob handed to the browser process and
+    decoded back, at every frame of a drag.
+    """
+    from fsurf.shade import display_bytes
+
+    return display_bytes(rgba).tobytes()
 
 
 # --- meshes --------------------------------------------------
@@ -933,7 +958,7 @@ class View:
             if job.cancelled:  # while it waited for the finisher
                 raise Stale
             encoding, encoding_cpu = time.perf_counter(), time.thread_time()
-            png = page_png(result.rgba)
+            encoding_name, payload = page_image(result.rgba, request.quality)
             encode_s, encode_cpu_s = time.perf_counter() - encoding, time.thread_time() - encoding_cpu
             page.keep_for_picking(request.id, result)
             stats = result.stats
@@ -941,6 +966,7 @@ class View:
                 "type": "image",
                 "id": request.id,
                 "quality": request.quality,
+                "encoding": encoding_name,
                 "width": scene.width,
                 "height": scene.height,
                 "wait_ms": round(1000 * (began - job.received), 1),  # queued behind another render
@@ -957,7 +983,7 @@ class View:
                 "solver": stats.get("solver", ""),
                 "camera": orbit_of(scene.camera),
             }
-            page.send_binary(header, png)
+            page.send_binary(header, payload)
             self.packets.after_image(scene)  # its next preview (or robust image) marches in packets
         except Stale:
             page.send_json({"type": "cancelled", "id": request.id})

@@ -78,6 +78,15 @@ def png_pixels(data: bytes) -> np.ndarray:
         return image.read(path).pixels
 
 
+def page_pixels(header: dict, payload: bytes) -> np.ndarray:
+    """An image message's pixels as png_pixels gives them: a PNG, or a preview's raw 8-bit sRGB and alpha rows."""
+    if header["encoding"] == "png":
+        return png_pixels(payload)
+    assert header["encoding"] == "rgba" and len(payload) == 4 * header["width"] * header["height"]
+    stored = np.frombuffer(payload, dtype=np.uint8).reshape(header["height"], header["width"], 4)
+    return png_pixels(image.encode(None, ".png", quantised=stored))  # the same bytes, as the PNG would hold them
+
+
 def cli_render(script: str, path, camera: dict | None = None, size=None, aa=None) -> np.ndarray:
     """`fsurf render SCRIPT -o path` with the page's orbit camera: the pixels it writes."""
     args = ["render", script, "-o", str(path)]

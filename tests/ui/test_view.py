@@ -18,7 +18,7 @@ import urllib.request
 
 import numpy as np
 import pytest
-from helpers.view import Client, cli_render, png_pixels, same_image
+from helpers.view import Client, cli_render, page_pixels, png_pixels, same_image
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from fsurf.camera import Orbit, Pinhole
@@ -154,18 +154,20 @@ def test_parameter_values_from_the_page(client, tmp_path):
 
 def test_a_preview_is_small_and_plain(client, tmp_path):
     script = "x^2 + y^2 + z^2 = 4\nbounds -3:3\nsize 512x384\naa 2"
-    header, png = client.render(script, camera=CAMERA, quality="preview")
-    assert (header["width"], header["height"]) == (256, 192)
+    header, payload = client.render(script, camera=CAMERA, quality="preview")
+    assert (header["width"], header["height"], header["encoding"]) == (256, 192, "rgba")
     expected = cli_render(script, tmp_path / "p.png", camera=CAMERA, size=(256, 192), aa=1)
-    assert same_image(png_pixels(png), expected)
+    assert same_image(page_pixels(header, payload), expected)
+    header, payload = client.render(script, camera=CAMERA, quality="full")
+    assert header["encoding"] == "png" and payload.startswith(b"\x89PNG")
 
 
 def test_a_preview_marches_robust_and_the_full_image_the_scenes_method(client, tmp_path):
     script = "sin(x) sin(y) sin(z) = -0.1\nbounds -5:5\nsize 64x48"
-    header, png = client.render(script, camera=CAMERA, quality="preview")
+    header, payload = client.render(script, camera=CAMERA, quality="preview")
     assert header["method"] == "robust" and header["solver"].startswith("marching")
     expected = cli_render(script + "\nmethod robust\nset skip_empty=0", tmp_path / "r.png", camera=CAMERA)
-    assert same_image(png_pixels(png), expected)
+    assert same_image(page_pixels(header, payload), expected)
     assert client.render(script, camera=CAMERA, quality="full")[0]["method"] == "certified"
     # a scene that names its method keeps it in previews too
     assert client.render(script + "\nmethod monotone", camera=CAMERA, quality="preview")[0]["method"] == "monotone"
@@ -479,13 +481,13 @@ def test_the_script_compiles_before_the_page_asks(monkeypatch):
 
 
 def test_the_next_render_starts_while_the_last_image_is_encoded(monkeypatch):
-    """The PNG and the send run beside the worker: a preview asked for meanwhile renders at once; requests that
+    """The image bytes and the send run beside the worker: a preview asked for meanwhile renders at once; requests that
     arrive during that render wait, and only the newest of them is rendered after it."""
     import importlib
 
     module = importlib.import_module("fsurf.render")
     rendering, encoding, release, second, hold = [], threading.Event(), threading.Event(), threading.Event(), []
-    real_render, real_png = module.render_scene, viewer.page_png
+    real_render, real_image = module.render_scene, viewer.page_image
 
     def render(scene, **kw):
         rendering.append(scene.env.parameters["a"])
@@ -494,11 +496,11 @@ def test_the_next_render_starts_while_the_last_image_is_encoded(monkeypatch):
             hold.append(release.wait(60))
         return real_render(scene, **kw)
 
-    def slow_png(rgba):
+    def slow_image(rgba, quality):
         if not release.is_set():
             encoding.set()
             release.wait(60)
-        return real_png(rgba)
+        return real_image(rgba, quality)
 
     script = "a := 1.5\nx^2 + y^2 + z^2 = a^2\nbounds -3:3\nsize 24x24"
     with viewer.running(script) as v:
@@ -506,10 +508,10 @@ def test_the_next_render_starts_while_the_last_image_is_encoded(monkeypatch):
         while v.renderer.done < 1 and time.time() < deadline:  # the start-up render, whose PNG nobody waits for
             time.sleep(0.05)
         monkeypatch.setattr(module, "render_scene", render)
-        monkeypatch.setattr(viewer, "page_png", slow_png)
+        monkeypatch.setattr(viewer, "page_image", slow_image)
         with Client(v) as c:
             first = c.send(script=script, camera=CAMERA, params={"a": 1.0}, quality="preview")
-            assert encoding.wait(60)  # the first image's PNG is being made, and held
+            assert encoding.wait(60)  # the first image's bytes are being made, and held
             c.send(script=script, camera=CAMERA, params={"a": 1.1}, quality="preview")
             assert second.wait(10)  # rendered while the first image is still being encoded
             for a in (1.2, 1.3):  # while the second renders: 1.2 is dropped for 1.3
@@ -774,6 +776,6 @@ def test_the_benchmarks_server_frames():
 
     (table,) = bench_view.server_frames(frames=1, log=lambda *a: None)
     assert [(row["scene"], row["method"]) for row in table.rows] == [("eggcrate", "robust"), ("torus", "robust")]
-    assert all(row["cpu_ms"] > 0 and row["wall_ms"] > 0 and row["png_ms"] > 0 for row in table.rows)
+    assert all(row["cpu_ms"] > 0 and row["wall_ms"] > 0 and row["bytes_ms"] > 0 for row in table.rows)
     # the eggcrate's frames march in packets once its packet kernel is compiled; the torus is solved as a polynomial
     assert [row["packets"] for row in table.rows] == ["1 of 1", "0 of 1"]

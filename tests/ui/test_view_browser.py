@@ -149,6 +149,40 @@ def test_dragging_orbits_the_camera(driver, page, tmp_path):
     assert_page_draws_what_fsurf_render_writes(driver, tmp_path, SPHERE, state)
 
 
+def test_a_preview_is_drawn_from_its_raw_rows_as_fsurf_render_draws_it(driver, page, tmp_path):
+    """A drag's previews arrive as raw 8-bit rows (no PNG) and the canvas shows them: read back from the canvas
+    as it was drawn, a preview is `fsurf render`'s PNG at the preview's size, camera and method."""
+    page(SPHERE)
+    keep_first_preview = """
+        const put = CanvasRenderingContext2D.prototype.putImageData;
+        window.drawnPreview = null;
+        CanvasRenderingContext2D.prototype.putImageData = function (data, x, y) {
+            put.call(this, data, x, y);
+            if (window.drawnPreview === null) {
+                const back = this.getImageData(0, 0, data.width, data.height).data;
+                window.drawnPreview = {width: data.width, height: data.height,
+                                       bytes: btoa(Array.from(back, (b) => String.fromCharCode(b)).join(""))};
+            }
+        };"""
+    driver.execute_script(keep_first_preview)  # from now on: the page's own previews were drawn before
+    image = driver.find_element("id", "image")
+    driver.execute_script("arguments[0].dispatchEvent(new WheelEvent('wheel', {deltaY: 120, bubbles: true}))", image)
+    browser.settle(driver)
+    drawn = driver.execute_script("return window.drawnPreview")
+    assert drawn is not None, "no preview was drawn from raw rows"
+    entry = [e for e in driver.execute_script("return window.fsurfView.log") if e["quality"] == "preview"][-1]
+    assert entry["encoding"] == "rgba" and (drawn["width"], drawn["height"]) == (entry["width"], entry["height"])
+    import base64
+
+    shown = np.frombuffer(base64.b64decode(drawn["bytes"]), dtype=np.uint8).reshape(entry["height"], entry["width"], 4)
+    script = SPHERE + "\nmethod robust\nset skip_empty=0"
+    cli_render(script, tmp_path / "p.png", camera=entry["camera"], size=(entry["width"], entry["height"]), aa=1)
+    expected = _decode_8bit((tmp_path / "p.png").read_bytes()).astype(np.int64)
+    opaque = expected[..., 3] == 255
+    assert opaque.mean() > 0.05 and np.array_equal(shown[..., 3] == 255, opaque)
+    assert np.abs(shown[opaque].astype(np.int64) - expected[opaque]).max() <= 1
+
+
 def test_the_wheel_zooms(driver, page, tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains, ScrollOrigin
 

@@ -21,6 +21,7 @@
   const backdrop = $("backdrop");
   const errorBox = $("error");
   const image = $("image");
+  const canvas = image.getContext("2d");
   const stage = $("stage");
   const slidersBox = $("sliders");
   const statusLine = $("status");
@@ -49,7 +50,6 @@
   let typingTimer = null;
   let addressTimer = null;
   let drag = null;
-  let shownUrl = null;
   let shownPng = null; // the bytes on screen, for tests: the page's CSP lets nothing fetch a blob
 
   // --- the address ------------------------------------------------------------------
@@ -216,26 +216,41 @@
     if (header.type === "image") showImage(header, payload);
   }
 
+  // An image as something the canvas draws: a preview's raw 8-bit RGBA rows as they are (no blob, no
+  // decoding), a full image's PNG decoded off the page's thread; null where it cannot be decoded.
+  async function picture(header, payload) {
+    if (header.encoding === "rgba") {
+      const pixels = new Uint8ClampedArray(payload.buffer, payload.byteOffset, payload.byteLength);
+      return new ImageData(pixels, header.width, header.height);
+    }
+    try {
+      return await createImageBitmap(new Blob([payload], { type: "image/png" }));
+    } catch {
+      return null;
+    }
+  }
+
   async function showImage(header, payload) {
     const arrivedAt = performance.now();
     if (header.id <= state.shownId) return;
-    const url = URL.createObjectURL(new Blob([payload], { type: "image/png" }));
-    const decoded = new Image();
-    decoded.src = url;
-    try {
-      await decoded.decode();
-    } catch {
-      URL.revokeObjectURL(url);
-      return settle(header.id); // not shown; the full image may still follow
-    }
-    if (header.id <= state.shownId) return URL.revokeObjectURL(url); // a newer one got there first
+    const drawn = await picture(header, payload);
+    if (drawn === null) return settle(header.id); // not shown; the full image may still follow
+    if (header.id <= state.shownId) return drawn.close?.(); // a newer one got there first
     const decodedAt = performance.now();
-    image.src = url;
-    if (shownUrl) URL.revokeObjectURL(shownUrl);
-    shownUrl = url;
+    if (image.width !== header.width || image.height !== header.height) {
+      image.width = header.width; // (setting either clears the canvas, so only when it changes)
+      image.height = header.height;
+    }
+    if (drawn instanceof ImageData) {
+      canvas.putImageData(drawn, 0, 0);
+    } else {
+      canvas.clearRect(0, 0, header.width, header.height);
+      canvas.drawImage(drawn, 0, 0);
+      drawn.close();
+    }
     state.shownId = header.id;
     state.shown = header;
-    shownPng = payload;
+    shownPng = header.encoding === "rgba" ? null : payload;
     image.dataset.id = header.id;
     image.dataset.quality = header.quality;
     const sent = state.sent[header.id] || {};
