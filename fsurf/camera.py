@@ -202,7 +202,23 @@ def rays(camera: Camera, width: int, height: int, jitter: tuple[float, float] = 
     x0, y0, x1, y1 = window or (0, 0, width, height)
     u = np.arange(x0, x1, dtype=np.float64) + jitter[1] - width / 2
     v = height / 2 - (np.arange(y0, y1, dtype=np.float64) + jitter[0])
-    d = u[None, :, None] * right + v[:, None, None] * up + focal * forward
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    origins = np.broadcast_to(eye, d.shape).copy()
+    # NumPy's `u[None, :, None] * right + v[:, None, None] * up + focal * forward`, divided by its
+    # np.linalg.norm along the last axis, bit for bit, an axis at a time: contiguous (H, W) planes and no
+    # (H, W, 3) temporaries, 2.4 ms against 6-10 at 256² (fsurf view renders a preview per frame)
+    ahead = focal * forward
+    planes = []
+    for k in range(3):
+        plane = u[None, :] * right[k] + v[:, None] * up[k]
+        plane += ahead[k]
+        planes.append(plane)
+    x, y, z = planes
+    length = x * x
+    length += y * y
+    length += z * z
+    np.sqrt(length, out=length)
+    d = np.empty((len(v), len(u), 3))
+    for k in range(3):
+        np.divide(planes[k], length, out=d[..., k])
+    origins = np.empty_like(d)
+    origins[...] = eye
     return origins, d

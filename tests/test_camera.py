@@ -58,3 +58,40 @@ def test_bad_cameras_are_user_errors():
         rays(Pinhole(fov=180), 2, 2)
     with pytest.raises(FsurfError, match="distance"):
         rays(Orbit(distance=0), 2, 2)
+
+
+def numpy_rays(camera, width, height, jitter=(0.5, 0.5), window=None):
+    """The rays as the NumPy expression the compiled loop replaced computes them."""
+    eye, right, up, forward = camera.basis()
+    focal = (height / 2) / math.tan(math.radians(camera.fov) / 2)
+    x0, y0, x1, y1 = window or (0, 0, width, height)
+    u = np.arange(x0, x1, dtype=np.float64) + jitter[1] - width / 2
+    v = height / 2 - (np.arange(y0, y1, dtype=np.float64) + jitter[0])
+    d = u[None, :, None] * right + v[:, None, None] * up + focal * forward
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.broadcast_to(eye, d.shape), d
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_rays_are_numpys_bit_for_bit(seed):
+    """Renders, goldens and tiles depend on every direction's last bit: the loop keeps NumPy's order of operations."""
+    rng = np.random.default_rng(seed)
+    cameras = [
+        Orbit(
+            theta=rng.uniform(-180, 180),
+            phi=rng.uniform(-89, 89),
+            distance=rng.uniform(0.5, 50),
+            fov=rng.uniform(5, 120),
+        ),
+        Pinhole(eye=tuple(rng.normal(size=3) * 10), look_at=tuple(rng.normal(size=3)), fov=rng.uniform(5, 120)),
+    ]
+    for camera in cameras:
+        width, height = (int(n) for n in rng.integers(1, 90, size=2))
+        jitter = tuple(rng.uniform(0, 1, size=2))
+        x0, y0 = int(rng.integers(0, width)), int(rng.integers(0, height))
+        for window in (None, (x0, y0, width, height)):
+            origins, directions = rays(camera, width, height, jitter, window)
+            want_origins, want = numpy_rays(camera, width, height, jitter, window)
+            assert directions.shape == want.shape and directions.flags.c_contiguous
+            np.testing.assert_array_equal(directions, want)
+            np.testing.assert_array_equal(origins, want_origins)
