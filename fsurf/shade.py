@@ -20,12 +20,14 @@ into the two output arrays, so it costs a few milliseconds at 512².
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numba import prange, types
 
 from fsurf.colour import srgb_decode as srgb_to_linear
+from fsurf.colour import srgb_encode
 from fsurf.jitcache import Entry, cached_jit
 
 AMBIENT = 0.10
@@ -114,39 +116,75 @@ def shade(t: np.ndarray, grad: np.ndarray, directions: np.ndarray, basis, front=
     return rgba.reshape(*shape, 4), normal.reshape(*shape, 3)
 
 
-_F32 = np.float32
-_KNEE, _SLOPE, _SCALE, _OFFSET, _POWER = _F32(0.0031308), _F32(12.92), _F32(1.055), _F32(0.055), _F32(1 / 2.4)
+_BUCKET_SHIFT = 15  # a float32 in [0, 1] finds its first candidate code in the table of its bits >> this
+
+
+@functools.cache
+def _code_table() -> tuple[np.ndarray, np.ndarray]:
+    """The 8-bit sRGB code of a straight colour value v in [0, 1], as fsurf.image's NumPy passes make it, as a table.
+
+    `thresholds[k]` is the least float32 v whose code is above k (found by
+    bisection over float32 bit patterns, each step fsurf.image's own float32
+    steps: srgb_encode, × 255, + 0.5, floor), so the code of v is the number
+    of thresholds at or below it; `first[b]` is that number at the smallest
+    float32 whose bits >> _BUCKET_SHIFT are b, from where a value steps up at
+    most a code or two. Exact where the NumPy steps never step down as v
+    grows (checked for every float32 in [0, 1] on this machine; a test checks
+    a million here and every threshold's neighbours).
+    """
+    codes = np.arange(1, 256)
+    lo, hi = np.zeros(255, np.int64), np.full(255, np.float32(1).view(np.int32), np.int64)
+    while np.any(hi - lo > 1):  # code(lo) < k <= code(hi), k = 1 … 255
+        mid = (lo + hi) // 2
+        above = png_codes(mid.astype(np.int32).view(np.float32)) >= codes
+        lo, hi = np.where(above, lo, mid), np.where(above, mid, hi)
+    thresholds = hi.astype(np.int32).view(np.float32)
+    starts = (np.arange((int(np.float32(1).view(np.int32)) >> _BUCKET_SHIFT) + 1) << _BUCKET_SHIFT).astype(np.int32)
+    first = np.searchsorted(thresholds, starts.view(np.float32), side="right").astype(np.int32)
+    return thresholds, first
+
+
+def png_codes(values: np.ndarray) -> np.ndarray:
+    """Straight colour values (float32 in [0, 1]) → their 8-bit codes, in fsurf.image's float32 steps."""
+    return np.floor(srgb_encode(values) * 255 + 0.5).astype(np.uint8)
 
 
 @cached_jit(nogil=True, error_model="numpy")
-def _display_loop(rgba, out):
-    """fsurf.image's PNG conversion, pixel by pixel in float32 as NumPy computes it (see display_bytes)."""
-    zero, one, top, half = _F32(0.0), _F32(1.0), _F32(255.0), _F32(0.5)
+def _display_loop(rgba, out, thresholds, first):
+    """fsurf.image's PNG conversion, pixel by pixel: alpha as it computes it, each colour's code from the table."""
+    zero, one, top, half = np.float32(0.0), np.float32(1.0), np.float32(255.0), np.float32(0.5)
+    cell = np.empty(1, dtype=np.float32)
+    bits = cell.view(np.int32)  # a value's bit pattern, through memory (numba casts no scalar's bits)
+    last = thresholds.shape[0]
     for i in range(rgba.shape[0]):
         a = rgba[i, 3]
         a = zero if not a > zero else (one if a > one else a)  # NaN counts as 0
         for c in range(3):
             v = rgba[i, c] / a if a > zero else zero
-            v = zero if v != v else (zero if v < zero else (one if v > one else v))
-            e = _SLOPE * v if v <= _KNEE else _SCALE * max(v, _KNEE) ** _POWER - _OFFSET
-            out[i, c] = np.uint8(math.floor(e * top + half))
+            v = zero if not v > zero else (one if v > one else v)  # NaN, −0 and negatives count as +0
+            cell[0] = v
+            code = first[bits[0] >> _BUCKET_SHIFT]
+            while code < last and thresholds[code] <= v:
+                code += 1
+            out[i, c] = np.uint8(code)
         out[i, 3] = np.uint8(math.floor(a * top + half))
 
 
 def display_bytes(rgba: np.ndarray) -> np.ndarray:
     """(H, W, 4) linear premultiplied float32 → (H, W, 4) uint8 straight sRGB and alpha, compiled.
 
-    What fsurf.image stores in a PNG, for fsurf view's page (`page_png`): the
-    same float32 steps as fsurf.image's NumPy passes (1/2.4 power and all),
-    in one loop, serial (it runs beside a render's parallel march) and a few
-    milliseconds at 256², where the NumPy passes took 10-15 of a frame's CPU.
-    A byte may differ by one where NumPy's float32 power rounds unlike
-    libm's (tests/test_shade.py checks that bound).
+    What fsurf.image stores in a PNG, for fsurf view's page (`page_image`):
+    its alpha steps, and each colour's code from a table of where
+    fsurf.image's float32 NumPy steps (1/2.4 power and all) change code
+    (`_code_table`), in one loop, serial (it runs beside a render's parallel
+    march): about 2 ms at 256², where the NumPy passes took 10-15 and a loop
+    with the power 5-10 of a frame's CPU (tests/test_shade.py checks they
+    agree).
     """
     rgba = np.ascontiguousarray(rgba, dtype=np.float32)
     h, w = rgba.shape[:2]
     out = np.empty((h * w, 4), dtype=np.uint8)
-    _display_loop(rgba.reshape(h * w, 4), out)
+    _display_loop(rgba.reshape(h * w, 4), out, *_code_table())
     return out.reshape(h, w, 4)
 
 

@@ -86,7 +86,7 @@ def test_flat_and_strided_inputs(rays):
 
 def test_display_bytes_are_what_a_png_stores():
     """fsurf view's compiled conversion (shade.display_bytes) against fsurf.image's NumPy passes: the same
-    bytes but where NumPy's float32 power rounds unlike libm's (one code value at most), edge values included."""
+    bytes, edge values included."""
     from fsurf import image
     from fsurf.shade import display_bytes
 
@@ -99,5 +99,32 @@ def test_display_bytes_are_what_a_png_stores():
     want, channels = image._display_pixels(rgba, "png")
     got = display_bytes(rgba)
     assert channels == ["R", "G", "B", "A"] and got.dtype == np.uint8 and got.shape == want.shape
-    differ = got.astype(int) - want.astype(int)
-    assert np.abs(differ).max() <= 1 and np.count_nonzero(differ) <= 0.001 * differ.size
+    np.testing.assert_array_equal(got, want)
+
+
+def test_the_code_table_is_the_numpy_steps():
+    """display_bytes reads each colour's code from where fsurf.image's float32 steps change code: at every such
+    threshold and its neighbours, and at a million values spread over [0, 1] (every float32 there agreed on
+    this machine: bench's note in shade._code_table), the table's code is theirs."""
+    from fsurf.shade import _code_table, png_codes
+
+    thresholds, first = _code_table()
+    assert thresholds.dtype == np.float32 and np.all(np.diff(thresholds) > 0) and thresholds[0] > 0
+    bits = thresholds.view(np.int32).astype(np.int64)
+    near = (bits[:, None] + np.arange(-3, 4)[None, :]).ravel()
+    rng = np.random.default_rng(5)
+    spread = rng.integers(0, int(np.float32(1).view(np.int32)) + 1, 1_000_000)
+    values = np.concatenate([near, spread, [0, int(np.float32(1).view(np.int32))]]).astype(np.int32).view(np.float32)
+    values = values[(values >= 0) & (values <= 1)]
+    table = np.searchsorted(thresholds, values, side="right")
+    np.testing.assert_array_equal(table, png_codes(values))
+    assert np.array_equal(
+        first,
+        np.searchsorted(thresholds, (np.arange(first.size) << 15).astype(np.int32).view(np.float32), side="right"),
+    )
+    # and the compiled loop finds the same codes from `first` (opaque pixels: the value is the colour itself)
+    from fsurf.shade import display_bytes
+
+    rgba = np.ones((values.size, 4), dtype=np.float32)
+    rgba[:, 0] = values
+    np.testing.assert_array_equal(display_bytes(rgba[None])[0, :, 0], table)
