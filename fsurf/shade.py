@@ -129,8 +129,10 @@ def _code_table() -> tuple[np.ndarray, np.ndarray]:
     of thresholds at or below it; `first[b]` is that number at the smallest
     float32 whose bits >> _BUCKET_SHIFT are b, from where a value steps up at
     most a code or two. Exact where the NumPy steps never step down as v
-    grows (checked for every float32 in [0, 1] on this machine; a test checks
-    a million here and every threshold's neighbours).
+    grows: the thresholds are this machine's NumPy's, and on the project's
+    machine every float32 in [0, 1] got NumPy's code (checked once, all
+    1,065,353,217; tests/test_shade.py checks every threshold's neighbours
+    and a million values wherever it runs).
     """
     codes = np.arange(1, 256)
     lo, hi = np.zeros(255, np.int64), np.full(255, np.float32(1).view(np.int32), np.int64)
@@ -177,9 +179,9 @@ def display_bytes(rgba: np.ndarray) -> np.ndarray:
     its alpha steps, and each colour's code from a table of where
     fsurf.image's float32 NumPy steps (1/2.4 power and all) change code
     (`_code_table`), in one loop, serial (it runs beside a render's parallel
-    march): about 2 ms at 256², where the NumPy passes took 10-15 and a loop
-    with the power 5-10 of a frame's CPU (tests/test_shade.py checks they
-    agree).
+    march): 2-4 ms at 256², where the NumPy passes took 10-15 and a loop
+    with the power 5-10 of a frame's CPU (tests/test_shade.py checks that
+    the bytes are the same).
     """
     rgba = np.ascontiguousarray(rgba, dtype=np.float32)
     h, w = rgba.shape[:2]

@@ -61,7 +61,7 @@ def test_bad_cameras_are_user_errors():
 
 
 def numpy_rays(camera, width, height, jitter=(0.5, 0.5), window=None):
-    """The rays as the NumPy expression the compiled loop replaced computes them."""
+    """The rays as the NumPy broadcast expression that camera.rays replaced computes them."""
     eye, right, up, forward = camera.basis()
     focal = (height / 2) / math.tan(math.radians(camera.fov) / 2)
     x0, y0, x1, y1 = window or (0, 0, width, height)
@@ -73,8 +73,9 @@ def numpy_rays(camera, width, height, jitter=(0.5, 0.5), window=None):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_the_compiled_rays_are_numpys_bit_for_bit(seed):
-    """Renders, goldens and tiles depend on every direction's last bit: the loop keeps NumPy's order of operations."""
+def test_the_rays_are_the_broadcast_expressions_bit_for_bit(seed):
+    """Renders, goldens and tiles depend on every direction's last bit: an axis at a time, camera.rays keeps the
+    broadcast expression's order of operations."""
     rng = np.random.default_rng(seed)
     cameras = [
         Orbit(

@@ -105,7 +105,7 @@ def test_display_bytes_are_what_a_png_stores():
 def test_the_code_table_is_the_numpy_steps():
     """display_bytes reads each colour's code from where fsurf.image's float32 steps change code: at every such
     threshold and its neighbours, and at a million values spread over [0, 1] (every float32 there agreed on
-    this machine: bench's note in shade._code_table), the table's code is theirs."""
+    the project's machine: shade._code_table's note), the table's code is theirs."""
     from fsurf.shade import _code_table, png_codes
 
     thresholds, first = _code_table()
