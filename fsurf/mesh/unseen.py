@@ -31,16 +31,22 @@ DEPTH = 3  # levels below a cell: its smallest nodes are 1/8 of a cell a side
 GROUP = 4  # cells a side of the groups whose monotone axes are found first (one interval evaluation each)
 
 
+@njit(nogil=True, error_model="numpy", inline="always")
+def _g_may_vanish(grid, flo, fhi, xlo, xhi, ylo, yhi, zlo, zhi):
+    """Whether G may be 0 in a box where F is defined and bounded by [flo, fhi]."""
+    if grid[9] != 0.0:  # with the cap G = max(F, d), d ≤ 0 in the box and 0 on its faces
+        on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
+        return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5])
+    return flo <= 0.0 <= fhi
+
+
 @njit(nogil=True, error_model="numpy")
 def _may_hold_box(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     """Whether G may be 0 in the box (fsurf.mesh.cells._may_hold for a box of any size, narrowed as there)."""
     flo, fhi = f_bounds(interval, slope, True, params, xlo, xhi, ylo, yhi, zlo, zhi)
     if not (flo <= fhi):
         return False  # undefined everywhere in the box
-    if grid[9] != 0.0:  # with the cap G = max(F, d), d ≤ 0 in the box and 0 on its faces
-        on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
-        return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5])
-    return flo <= 0.0 <= fhi
+    return _g_may_vanish(grid, flo, fhi, xlo, xhi, ylo, yhi, zlo, zhi)
 
 
 @njit(nogil=True, error_model="numpy")
@@ -57,14 +63,12 @@ def _hold_monotone(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
         return False, 0
     r = slope(xlo, xhi, ylo, yhi, zlo, zhi, params)
     flo, fhi = narrowed(interval, params, xlo, xhi, ylo, yhi, zlo, zhi, flo, fhi, r)
-    if grid[9] != 0.0:
-        on_face = xlo <= grid[0] or ylo <= grid[1] or zlo <= grid[2] or xhi >= grid[3] or yhi >= grid[4]
-        return flo <= 0.0 and (fhi >= 0.0 or on_face or zhi >= grid[5]), 0
+    hold = _g_may_vanish(grid, flo, fhi, xlo, xhi, ylo, yhi, zlo, zhi)
     bits = 0
     for axis in range(3):
-        if r[2 + 2 * axis] > 0.0 or r[3 + 2 * axis] < 0.0:
+        if grid[9] == 0.0 and (r[2 + 2 * axis] > 0.0 or r[3 + 2 * axis] < 0.0):
             bits |= 1 << axis
-    return flo <= 0.0 <= fhi, bits
+    return hold, bits
 
 
 def _unseen(surface, interval, slope, params, grid, n, base, values, cells, owned, depth):
