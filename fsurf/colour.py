@@ -31,3 +31,12 @@ def srgb_decode(srgb) -> np.ndarray:
     s = _floats(srgb)
     high = np.power((np.maximum(s, 0.04045) + 0.055) / 1.055, 2.4)
     return np.where(s <= 0.04045, s / 12.92, high).astype(s.dtype, copy=False)
+
+
+def quantised(values, dtype) -> np.ndarray:
+    """Values in [0, 1] → the integer codes of `dtype` (uint8, uint16) that files store: ⌊v·max + ½⌋.
+
+    In the values' own precision (float32 stays float32), so every writer of
+    those codes (fsurf.image, fsurf.shade.display_bytes' table) takes the same steps.
+    """
+    return np.floor(values * np.iinfo(dtype).max + 0.5).astype(dtype)

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fsurf.atomic import atomic_path, check_folder
-from fsurf.colour import srgb_decode, srgb_encode
+from fsurf.colour import quantised, srgb_decode, srgb_encode
 from fsurf.errors import FsurfError
 
 PNG_FILTER_NONE = 0x08  # libpng's PNG_FILTER_NONE, as OpenImageIO's "png:filter" takes it
@@ -262,9 +262,7 @@ def _display_pixels(rgba, fmt):
         colour = np.where(alpha > 0, rgba[..., :3] / safe, np.float32(0))
     encoded = srgb_encode(np.clip(np.nan_to_num(colour), 0.0, 1.0))
     planes = [encoded] if alpha is None else [encoded, alpha]
-    dtype = np.uint16 if fmt == "tiff" else np.uint8
-    top = np.iinfo(dtype).max
-    values = np.floor(np.concatenate(planes, axis=2) * top + 0.5).astype(dtype)
+    values = quantised(np.concatenate(planes, axis=2), np.uint16 if fmt == "tiff" else np.uint8)
     return values, ["R", "G", "B"] if alpha is None else ["R", "G", "B", "A"]
 
 

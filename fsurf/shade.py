@@ -26,8 +26,8 @@ import math
 import numpy as np
 from numba import prange, types
 
+from fsurf.colour import quantised, srgb_encode
 from fsurf.colour import srgb_decode as srgb_to_linear
-from fsurf.colour import srgb_encode
 from fsurf.jitcache import Entry, cached_jit
 
 AMBIENT = 0.10
@@ -148,7 +148,7 @@ def _code_table() -> tuple[np.ndarray, np.ndarray]:
 
 def png_codes(values: np.ndarray) -> np.ndarray:
     """Straight colour values (float32 in [0, 1]) → their 8-bit codes, in fsurf.image's float32 steps."""
-    return np.floor(srgb_encode(values) * 255 + 0.5).astype(np.uint8)
+    return quantised(srgb_encode(values), np.uint8)
 
 
 @cached_jit(nogil=True, error_model="numpy")
