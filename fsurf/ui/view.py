@@ -655,11 +655,11 @@ class Renderer:
 
 
 class Finisher:
-    """One thread that turns finished renders into the page's images: the PNG and the send.
+    """One thread that turns finished renders into the page's images: their bytes (`page_image`) and the send.
 
     So the worker starts the next render as soon as one is marched and
-    shaded: while dragging, the previous frame's PNG (10-15 ms of one core)
-    and the page's decoding overlap the next frame's march instead of
+    shaded: while dragging, the previous frame's bytes (a few ms of one core)
+    and the page's drawing overlap the next frame's march instead of
     leaving the worker idle. At most one render waits here; the worker
     waits for room (a render is a few hundred KB of arrays).
     """
@@ -944,7 +944,7 @@ class View:
             if job.cancelled:  # during its last chunk
                 raise Stale
             render_cpu_s = time.process_time() - cpu_began
-            # the PNG and the send on the finisher's thread, while this one renders the next request
+            # the image's bytes and the send on the finisher's thread, while this one renders the next request
             self.finisher.put(functools.partial(self._send_image, job, scene, result, began, render_s, render_cpu_s))
         except Stale:
             page.send_json({"type": "cancelled", "id": request.id})
@@ -952,7 +952,7 @@ class View:
             self._send_error(job, err)
 
     def _send_image(self, job: Job, scene: Scene, result, began: float, render_s: float, render_cpu_s: float) -> None:
-        """A render as the page's image (on the finisher's thread): the PNG, the header of where its time went."""
+        """A render as the page's image (on the finisher's thread): its bytes, the header of where its time went."""
         request, page = job.request, job.page
         try:
             if job.cancelled:  # while it waited for the finisher
@@ -976,7 +976,7 @@ class View:
                 "shade_ms": round(1000 * stats["shade_s"], 1),
                 "encode_ms": round(1000 * encode_s, 1),
                 "server_ms": round(1000 * (time.perf_counter() - job.received), 1),
-                # the process's CPU (every thread) from taking the request to the render's end, and the PNG's; the
+                # the process's CPU (every thread) from taking the request to the render's end, and the bytes'; the
                 # former includes what the finisher spent on the previous image meanwhile
                 "cpu_ms": round(1000 * (render_cpu_s + encode_cpu_s), 1),
                 "method": scene.method,  # a preview's may differ from the scene's (PREVIEW_METHOD)
