@@ -12,6 +12,8 @@ interpreter), each figure the median of `repeats` runs (5 unless told):
   both alike;
 - the same with a new equation each time (a constant never seen before: the
   kernel is generated and compiled, the marchers come from the cache);
+- both again with `fsurf serve` running (fsurf.ui.serve): the new process is
+  then a client that hands its command to the warm server;
 - the imports of that cached render (`python -X importtime`), by package;
 - shading at 512² (the compiled pass alone, in this process);
 - a machine's first render: a new process with empty caches (fsurf's and
@@ -57,9 +59,37 @@ CPU: list[float] = []  # each run's CPU seconds (user + system), in the order `w
 
 def user_env(extra: dict | None = None) -> dict:
     """The environment a user's process has: this one's, but writing bytecode (an installed package has its .pyc;
-    with PYTHONDONTWRITEBYTECODE set, as on some build machines, every process compiles fsurf's sources again)."""
+    with PYTHONDONTWRITEBYTECODE set, as on some build machines, every process compiles fsurf's sources again),
+    and never handing its command to a `fsurf serve` (unless `extra` says FSURF_SERVER)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    return {**env, **(extra or {})}
+    return {**env, "FSURF_SERVER": "0", **(extra or {})}
+
+
+class Server:
+    """A `fsurf serve` of this benchmark's own (keyed by a variable no other process has), its log in a file."""
+
+    def __init__(self, folder: Path):
+        self.env = {"FSURF_SERVER": "1", "FSURF_BENCH_SERVER": f"{os.getpid()}-{time.time_ns()}"}
+        self.log = Path(folder) / "serve.log"
+        with open(self.log, "w") as log:
+            command = [*fsurf_command(), "serve", "--idle", "30"]
+            self.proc = subprocess.Popen(command, stdout=log, stderr=log, env=user_env(self.env))
+        deadline = time.monotonic() + 600
+        while "ready on" not in self.log.read_text():
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f"fsurf serve did not start:\n{self.log.read_text()}")
+            time.sleep(0.05)
+
+    def served(self) -> int:
+        return len(re.findall(r"^fsurf serve: \w+ in .* → 0 in", self.log.read_text(), re.MULTILINE))
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
 
 
 def wall(command: list[str], env: dict | None = None) -> float:
@@ -158,6 +188,38 @@ def run(quick: bool = False, previous=None, log=print, repeats: int | None = Non
             + f", {cpu_of(len(fresh))}",
         )
         log("  startup: new equations done")
+
+        server = Server(folder)
+        try:
+            wall(cached, server.env)  # the server's first command loads this kernel
+            served = [wall(cached, server.env) for _ in range(repeats)]
+            served_cpu = cpu_of(repeats)
+            stamp = time.time_ns() % 10**9
+            served_new = [
+                wall(render_command(f"sin(x) sin(y) sin(z) = -0.2{stamp:09d}{k}", CACHED_PIXELS, out), server.env)
+                for k in range(repeats)
+            ]
+            sent = server.served()
+        finally:
+            server.stop()
+        if sent != 2 * repeats + 1:
+            raise RuntimeError(f"fsurf serve ran {sent} of {2 * repeats + 1} commands:\n{server.log.read_text()}")
+        add(
+            f"the same cached {CACHED_PIXELS}² PNG with `fsurf serve` running",
+            statistics.median(served),
+            GOALS["cached"],
+            pov,
+            f"the new process is a client (no numba, NumPy or sympy); runs {', '.join(f'{s:.2f}' for s in served)},"
+            f" client {served_cpu}",
+        )
+        add(
+            f"a new equation, {CACHED_PIXELS}² PNG, with `fsurf serve` running",
+            statistics.median(served_new),
+            GOALS["new"],
+            None,
+            f"runs {', '.join(f'{s:.2f}' for s in served_new)}, client {cpu_of(repeats)}",
+        )
+        log("  startup: fsurf serve done")
 
         seen = [imports(cached) for _ in range(repeats)]
         total = statistics.median(sum(s.values()) for s in seen)

@@ -6,20 +6,50 @@
     >>> m = fsurf.mesh("x^2 + y^2 + z^2 = 1", bounds=(-1.5, 1.5), resolution=64)
     >>> m.vertices, m.faces, m.normals  # NumPy arrays; m.save("sphere.stl")
 
-Importing fsurf costs NumPy alone: each render imports the stages it needs
-(the parser and sympy, numba and the compiled marchers, OpenImageIO to
-write), and the marchers are compiled on a machine's first render (or
-loaded from numba's cache; fsurf.jitcache); the mesher on the first mesh.
+Importing fsurf costs nothing but this file: `fsurf.render` and `fsurf.mesh` load their
+stages on first use (the parser and sympy, numba and the compiled marchers, OpenImageIO to
+write), so that `fsurf --version`, or a command that `fsurf serve` runs, starts at once. The
+marchers are compiled on a machine's first render (or loaded from numba's cache;
+fsurf.jitcache); the mesher on the first mesh.
 """
 
-# the package fsurf.mesh (a docstring) before the function of that name: a later import of the
-# package then finds it loaded and leaves the name fsurf.mesh to the function, as with fsurf.render
-from fsurf import mesh as _mesh_package  # noqa: F401
-from fsurf.app.mesh import Mesh, mesh
+import importlib
+import types
+
 from fsurf.errors import FsurfError
-from fsurf.render import Render, render  # binds fsurf.render to the function, not the module
 from fsurf.version import __version__
 
-del _mesh_package
+# the API's names → the module that defines each
+_API = {"render": "fsurf.render", "Render": "fsurf.render", "mesh": "fsurf.app.mesh", "Mesh": "fsurf.app.mesh"}
 
 __all__ = ["FsurfError", "Mesh", "Render", "mesh", "render", "__version__"]
+
+
+class _Package(types.ModuleType):
+    """fsurf itself, where `render` and `mesh` name the functions even though modules bear those names too.
+
+    Importing the module fsurf.render (or the package fsurf.mesh) makes Python bind it as an
+    attribute of fsurf; that binding is refused, so `fsurf.render` stays the function (the
+    modules are in sys.modules, where imports find them).
+    """
+
+    def __getattr__(self, name):
+        if name not in _API:
+            raise AttributeError(f"module 'fsurf' has no attribute '{name}'")
+        value = getattr(importlib.import_module(_API[name]), name)
+        types.ModuleType.__setattr__(self, name, value)
+        return value
+
+    def __setattr__(self, name, value):
+        if name in _API and isinstance(value, types.ModuleType):
+            return
+        types.ModuleType.__setattr__(self, name, value)
+
+    def __dir__(self):
+        return sorted({*super().__dir__(), *_API})
+
+
+import sys  # noqa: E402
+
+sys.modules[__name__].__class__ = _Package
+del sys

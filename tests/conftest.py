@@ -11,6 +11,8 @@ import os
 import pytest
 
 os.environ.setdefault("NUMBA_CPU_NAME", "generic")
+# a developer's own `fsurf serve` never answers the tests' commands (tests/ui/test_serve.py starts its own)
+os.environ["FSURF_SERVER"] = "0"
 
 
 def pytest_addoption(parser):

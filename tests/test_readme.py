@@ -98,8 +98,8 @@ SH_BLOCKS = blocks("sh")
 def test_every_command_runs(index, folder, monkeypatch, capsys):
     monkeypatch.chdir(folder)
     for argv in commands(SH_BLOCKS[index]):
-        if NEEDS_A_CLUSTER in argv or argv[:1] == ["view"]:
-            continue  # a cluster is not here; fsurf view serves until stopped (tests/ui/test_view.py runs it)
+        if NEEDS_A_CLUSTER in argv or argv[:1] in (["view"], ["serve"]):
+            continue  # a cluster is not here; fsurf view and serve run until stopped (tests/ui: test_view, test_serve)
         try:
             status = cli.main(small(argv))
         except SystemExit as done:  # --help exits through argparse

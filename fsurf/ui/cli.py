@@ -14,6 +14,7 @@
     fsurf repl [scene.fsurf] [-o out.png] [--images auto|kitty|iterm|blocks|off] [--no-preview]
     fsurf view [scene.fsurf] [--port N] [--no-browser] [--data-root FOLDER] [--token T]
                [--max-pixels N] [--max-aa N] [--max-seconds S]
+    fsurf serve [--idle 30]        (later one-shot commands run in this warm process: fsurf.ui.serve)
     fsurf bench [--quick] [--parts paper,pareto,mesh,latency,scaling,skip,hard] [--csv FILE] [--plot FILE.png]
 
 Scene options are read by the language's own grammar (`--eye` becomes the
@@ -346,6 +347,22 @@ def _parser() -> argparse.ArgumentParser:
     )
     gallery.add_argument("--jobs", type=int, metavar="N", help=_help("worker processes", "one per core"))
 
+    served = ", ".join(f"'fsurf {c}'" for c in ("render", "run", "mesh", "animate", "sample"))
+    serve = sub.add_parser(
+        "serve",
+        help="stay running, so that a one-shot command here skips start-up (about a second)",
+        description=f"Keep fsurf loaded in this process: {served} from this user, with the same fsurf and the same"
+        " FSURF_*/NUMBA_* settings, then run here (in their folder, with their environment) instead of starting"
+        " from nothing. FSURF_SERVER=0 makes a command run on its own. Ctrl-C stops the server.",
+    )
+    serve.add_argument(
+        "--idle",
+        type=float,
+        default=30.0,
+        metavar="MINUTES",
+        help=_help("stop after this long without a command", "30"),
+    )
+
     warmup = sub.add_parser(
         "warmup", help="compile fsurf's marchers for this machine (or a cluster's workers) ahead of time"
     )
@@ -422,7 +439,8 @@ def _script_hint(text: str) -> None:
         )
 
 
-def _print_stats(stats: dict, out=sys.stdout) -> None:
+def _print_stats(stats: dict, out=None) -> None:
+    out = out or sys.stdout  # at call time: fsurf serve sends a command's output to its client
     cached = "kernel from cache" if stats["kernel_cached"] else f"kernel compiled in {stats['kernel_compile_s']:.2f} s"
     if stats.get("choose_s", 0.0) > 0.1:
         cached += f", its marcher's kernels in {stats['choose_s']:.2f} s"
@@ -497,7 +515,7 @@ def _render(args) -> int:
     return 0
 
 
-def _print_view(result, out=sys.stdout) -> None:
+def _print_view(result, out=None) -> None:
     """What the image shows when it is not the shaded surface: the evals view's scale."""
     if result.scene.view == "evals":
         from fsurf.shade import heat_legend
@@ -714,8 +732,19 @@ def _warmup(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The `fsurf` command; returns the exit status (2 for user errors, 130 for Ctrl-C)."""
-    argv = sys.argv[1:] if argv is None else argv
+    """The `fsurf` command; returns the exit status (2 for user errors, 130 for Ctrl-C).
+
+    From the command line (no `argv`), a one-shot command goes to a running `fsurf serve` for
+    this code and these settings when there is one (fsurf.ui.serve), and runs here otherwise.
+    """
+    if argv is None:
+        argv = sys.argv[1:]
+        from fsurf.ui import serve
+
+        if serve.wanted(argv) and (server := serve.connect()) is not None:
+            status = serve.ask(server, argv)
+            if status is not None:
+                return status
     parser = _parser()
     args = parser.parse_args(_dash_arguments(_join_values(argv)))
     try:
@@ -737,6 +766,10 @@ def main(argv: list[str] | None = None) -> int:
             return from_args(args)
         if args.command == "view":
             return _view(args)
+        if args.command == "serve":
+            from fsurf.ui.serve import serve
+
+            return serve(args.idle)
         if args.command == "gallery":
             from fsurf.app import gallery
 

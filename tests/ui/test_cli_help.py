@@ -66,11 +66,25 @@ def test_version():
 def test_help_imports_none_of_the_heavy_stages():
     done = subprocess.run(
         [sys.executable, "-c", "import sys; from fsurf.ui import cli; cli._parser().format_help(); "
-         "print(sorted(m for m in ('sympy', 'numba', 'lark', 'OpenImageIO', 'prompt_toolkit') if m in sys.modules))"],
+         "print(sorted(m for m in ('sympy', 'numba', 'numpy', 'lark', 'OpenImageIO', 'prompt_toolkit') if m in sys.modules))"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]", done.stdout
+
+
+def test_fsurf_render_and_mesh_stay_the_functions_when_their_modules_load():
+    # `import fsurf` loads nothing heavy (the CLI and `fsurf serve`'s clients start at once); the
+    # modules fsurf.render and fsurf.mesh, imported later, must not take the functions' names
+    code = (
+        "import sys, fsurf; heavy = 'numpy' in sys.modules; import fsurf.mesh.cells, fsurf.render, fsurf.app.mesh;"
+        "from fsurf import mesh, render; print(heavy, callable(fsurf.render), callable(fsurf.mesh), mesh is fsurf.mesh,"
+        " render.__module__, fsurf.Render.__name__, fsurf.Mesh.__name__, 'render' in dir(fsurf))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.stdout.split() == ["False", "True", "True", "True", "fsurf.render", "Render", "Mesh", "True"], (
+        done.stderr
+    )
 
 
 @pytest.mark.parametrize(
