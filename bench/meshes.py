@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 
 GYROID = "max(sqrt(x^2+y^2+z^2)*30 - 25, abs(sin(30x) cos(30y) + sin(30y) cos(30z) + sin(30z) cos(30x)) - 0.2) = 0"
+# a plate 0.008 thick between the lattice's planes at 64, beside a ball: a thin part in one place
+PLATE = "min(x^2 + y^2 + z^2 - 0.36, max(abs(x - 0.77) - 0.004, max(abs(y) - 0.5, abs(z) - 0.5))) = 0"
 # name: (equation, bounds, resolution, closed inside the box)
 SCENES = {
     "sphere": ("x^2 + y^2 + z^2 = 1", (-1.2, 1.2), 128, True),
@@ -39,8 +41,11 @@ SCENES = {
     "thin-shell": ("abs(x^2 + y^2 + z^2 - 1) = 0.01", (-1.2, 1.2), 128, True),
     "thin-shell-refined": ("abs(x^2 + y^2 + z^2 - 1) = 0.01", (-1.2, 1.2), 128, True),
     "octahedron": ('fourier("{data}", terms=125, select=lowest) = 0', (-1.5, 1.5), 128, True),
+    "plate-by-ball": (PLATE, (-1.2, 1.2), 64, True),
+    "plate-by-ball-refined": (PLATE, (-1.2, 1.2), 64, True),
 }
-REFINED = {"thin-shell-refined"}  # fsurf.mesh with refine=True (finer while cells hide surface); no marching cubes row
+# fsurf.mesh with refine=True (cells that hide surface cut, again and again); no marching cubes row
+REFINED = {"thin-shell-refined", "plate-by-ball-refined"}
 QUICK_RESOLUTION = 32
 POINTS_PER_TRIANGLE = 8
 MAX_POINTS = 400_000
@@ -180,11 +185,23 @@ def run(scenes=None, quick=False, resolution=None, log=print) -> list[dict]:
                 queue = context.Queue()
                 process = context.Process(target=_measure, args=(method, name, size, data, queue))
                 process.start()
-                row = queue.get()
+                row = _result(queue, process, name, method)
                 process.join()
                 rows.append(row)
                 log(_line(row))
     return rows
+
+
+def _result(queue, process, name: str, method: str) -> dict:
+    """The child's row; a child that dies first (an import missing, memory) is an error, not a wait forever."""
+    from queue import Empty
+
+    while True:
+        try:
+            return queue.get(timeout=1.0)
+        except Empty as empty:
+            if not process.is_alive():
+                raise RuntimeError(f"{method} on {name} ended without a row (exit {process.exitcode})") from empty
 
 
 COLUMNS = (

@@ -4,12 +4,19 @@ The box is cut into a lattice of cells, the finest cell being the box's
 longest side / resolution. An octree of interval bounds finds the cells that
 may hold the surface (fsurf.mesh.cells): no cell the surface passes through is
 skipped, and space proven empty is never sampled. Those cells are contoured
-at the finest level (adaptive in cost, uniform in output: no cracks between
+at the finest level (adaptive in cost, one lattice in output: no cracks between
 cells of different sizes to patch) by Manifold Dual Contouring: one vertex per
 piece of each cell's patch (fsurf.mesh.table), placed by a QEF of the exact
 crossings and normals, so the edges and corners of max/min/abs stay sharp,
 then moved onto F = 0 by Newton along ∇F to `tol`. Quads are split along
 their shorter diagonal and face F > 0.
+
+With `refine`, cells whose corners miss surface inside them (a wall or tube
+thinner than a cell: fsurf.mesh.unseen) are cut in half by planes through
+their middles, on each axis, and the lattice meshed again, until none is left
+or cells are REFINE_FACTOR times smaller. A plane crosses the whole box, so the
+lattice stays one lattice (its cells boxes of several sizes) and the mesh has
+no seams; it costs only the cells of the surface that it crosses.
 
 The lattice is processed in blocks of BLOCK³ cells. A block's vertices are
 named by global keys (cell and piece), so blocks computed apart (in this
@@ -94,22 +101,72 @@ def check_format(path) -> str:
 
 @dataclass(frozen=True)
 class Grid:
-    """The lattice: its box, cells per axis, cell size, and whether the box faces close the surface."""
+    """The lattice: its box, cells per axis, and whether the box faces close the surface; uniform (cells
+    of one size), or with each axis's planes listed (`planes`, lo to hi) where `split` refined it."""
 
     lo: tuple[float, float, float]
     hi: tuple[float, float, float]
     cells: tuple[int, int, int]
     cap: bool
+    planes: tuple | None = None  # three tuples of floats, cells + 1 each; None: uniform
 
     @property
     def size(self) -> np.ndarray:
-        return (np.array(self.hi) - np.array(self.lo)) / np.array(self.cells)
+        """Each axis's cell size (refined: its largest cell's)."""
+        if self.planes is None:
+            return (np.array(self.hi) - np.array(self.lo)) / np.array(self.cells)
+        return np.array([np.diff(axis).max() for axis in self.planes])
+
+    def smallest(self) -> float:
+        """The side of the lattice's smallest cell."""
+        if self.planes is None:
+            return float(self.size.min())
+        return float(min(np.diff(axis).min() for axis in self.planes))
+
+    def axis(self, a: int) -> np.ndarray:
+        """The planes of axis `a`, lo to hi, as fsurf.mesh.cells._coord places them."""
+        if self.planes is not None:
+            return np.array(self.planes[a])
+        lo, step = self.lo[a], self.size[a]
+        out = lo + np.arange(self.cells[a] + 1) * step
+        out[-1] = self.hi[a]
+        return out
 
     def array(self) -> np.ndarray:
-        return np.array([*self.lo, *self.hi, *self.size, float(self.cap)], dtype=np.float64)
+        """The lattice as the compiled stages read it (fsurf.mesh.cells: `grid`)."""
+        if self.planes is None:
+            return np.array([*self.lo, *self.hi, *self.size, float(self.cap), 0.0], dtype=np.float64)
+        first = [axis[1] - axis[0] for axis in self.planes]  # below plane 0 (the layer under the box), as uniform
+        starts = np.cumsum([14, *(len(axis) for axis in self.planes[:2])])
+        head = [*self.lo, *self.hi, *first, float(self.cap), 1.0, *map(float, starts)]
+        return np.array(head + [c for axis in self.planes for c in axis], dtype=np.float64)
 
     def n(self) -> np.ndarray:
         return np.array(self.cells, dtype=np.int64)
+
+    def split(self, cells: np.ndarray, smallest: float) -> Grid | None:
+        """The lattice with a plane through the middle of each listed cell, on each axis, where its cell is
+        larger than `smallest` (cells of that size or less are not cut again); None when none is cut.
+
+        A plane crosses the whole box: the lattice stays one lattice, so it has no cracks to stitch
+        between fine and coarse cells. Only cells the octree keeps (those that may hold the surface) cost
+        anything, so a plane costs the cells of the surface it crosses."""
+        planes, cut = [], False
+        for a in range(3):
+            axis = self.axis(a)
+            chosen = np.unique(np.asarray(cells, dtype=np.int64).reshape(-1, 3)[:, a])
+            chosen = chosen[(chosen >= 0) & (chosen < len(axis) - 1)]
+            wide = chosen[(axis[chosen + 1] - axis[chosen]) > 1.5 * smallest]
+            cut |= wide.size > 0
+            middles = 0.5 * (axis[wide] + axis[wide + 1])
+            planes.append(tuple(float(c) for c in np.sort(np.concatenate([axis, middles]))))
+        if not cut:
+            return None
+        return Grid(self.lo, self.hi, tuple(len(axis) - 1 for axis in planes), self.cap, tuple(planes))
+
+    def resolution(self) -> int:
+        """Cells on the box's longest side at the lattice's smallest cell size (the finest cell, as asked)."""
+        return int(round(max(b - a for a, b in zip(self.lo, self.hi, strict=True)) / self.smallest()))
 
 
 def make_grid(bounds, resolution, cap: bool) -> Grid:
@@ -173,8 +230,9 @@ class Prepared:
         return self.packet is not None
 
 
-def prepare(scene, resolution, cap: bool) -> Prepared:
-    """Compile (or load) the scene's point and interval kernels for meshing."""
+def prepare(scene, resolution, cap: bool, planes=None) -> Prepared:
+    """Compile (or load) the scene's point and interval kernels for meshing; `planes`: a refined lattice's
+    (Grid.planes), else the uniform lattice of `resolution`."""
     import sympy
 
     from fsurf.fourier.spec import resolve_boxes
@@ -186,6 +244,8 @@ def prepare(scene, resolution, cap: bool) -> Prepared:
         raise FsurfError("there is no equation to mesh")
     scene.check()
     grid = make_grid(scene.bounds, resolution, cap)
+    if planes is not None:
+        grid = Grid(grid.lo, grid.hi, tuple(len(axis) - 1 for axis in planes), grid.cap, tuple(map(tuple, planes)))
     equation = scene.equation
     names = equation.parameters
     expr = resolve_boxes(equation.expr, scene.bounds)
@@ -215,6 +275,7 @@ class BlockResult:
     extra_positions: np.ndarray
     extra_normals: np.ndarray
     counts: dict
+    unseen_cells: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))  # (U, 3): see unseen
 
 
 def candidate_blocks(prep: Prepared, block: int) -> np.ndarray:
@@ -252,25 +313,15 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     local = cells - base
     mask[local[:, 0], local[:, 1], local[:, 2]] = 1
     owned = np.all(cells >= b0, axis=1).astype(np.uint8)
-    unseen = 0
+    unseen, unseen_cells = 0, np.zeros((0, 3), np.int64)
     if prep.check_unseen:
         from fsurf.mesh import unseen as meshunseen
 
-        unseen = int(
-            meshunseen.load()(
-                prep.surface,
-                prep.interval,
-                prep.slope,
-                prep.params,
-                grid,
-                n,
-                base,
-                values,
-                cells,
-                owned,
-                meshunseen.DEPTH,
-            ).sum()
+        flags = meshunseen.load()(
+            prep.surface, prep.interval, prep.slope, prep.params, grid, n, base, values, cells, owned, meshunseen.DEPTH
         )
+        unseen_cells = np.ascontiguousarray(cells[flags != 0])
+        unseen = int(unseen_cells.shape[0])
     keys, positions, normals, projected = vertices(
         prep.surface, packet, use_packet, prep.params, grid, n, base, values, gradients, cells, owned, components,
         component_of, prep.tol,
@@ -303,7 +354,7 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     export_rows = np.flatnonzero(on_top)
     return BlockResult(
         keys[export_rows], export_rows, positions, normals, _local(keys, order, quads[plain]),
-        _local(keys, order, triangles), extra_keys, extra_positions, extra_normals, counts,
+        _local(keys, order, triangles), extra_keys, extra_positions, extra_normals, counts, unseen_cells,
     )  # fmt: skip
 
 
@@ -342,28 +393,38 @@ def mesh(
     hears of each block. `packet`: evaluate F with its vectorised packet kernel (True), with the
     point kernel alone (False), or (None) with the packet kernel where it is compiled already or the
     mesh is large (PACKET_CELLS). `refine`: find the cells that hold surface their corners do not
-    show (fsurf.mesh.unseen: a shell or tube thinner than a cell) and, while there are any, mesh again
-    at twice the resolution, up to REFINE_FACTOR times the one asked for (uniformly: not adaptive, but
-    the same crack-free lattice); the stats say the resolution used and the unseen cells left.
+    show (fsurf.mesh.unseen: a shell or tube thinner than a cell), cut them in half by planes across
+    the lattice (Grid.split) and mesh again while there are any, down to cells REFINE_FACTOR times
+    smaller than asked; the stats say each try (`tried`: the finest cell as a resolution, the unseen
+    cells left) and the lattice's cells per axis.
     """
-    out = _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, refine)
+    out, hidden, grid = _mesh_once(
+        source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, refine
+    )
     out.stats.setdefault("resolution", int(resolution))
     if not refine:
         return out
-    # mesh finer while cells hold surface their corners do not show; the stats list each try
-    tried, limit = [[int(resolution), out.stats["unseen"]]], min(MAX_RESOLUTION, REFINE_FACTOR * int(resolution))
-    spent = out.stats["total_s"]
-    while out.stats["unseen"] and 2 * tried[-1][0] <= limit:
-        finer = 2 * tried[-1][0]
-        out = _mesh_once(source, bounds, finer, cap, env, workers, scheduler, progress, block, packet, True)
-        tried.append([finer, out.stats["unseen"]])
+    # while cells hold surface their corners do not show, cut those cells' slabs in half (planes across the
+    # lattice: fine where they cross the surface, no seams) and mesh again; the stats list each try
+    smallest = grid.smallest() / REFINE_FACTOR
+    tried, spent = [[int(resolution), out.stats["unseen"]]], out.stats["total_s"]
+    while hidden.size and (finer := grid.split(hidden, smallest)) is not None:
+        if finer.resolution() > MAX_RESOLUTION:
+            break
+        out, hidden, grid = _mesh_once(
+            source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, True, finer.planes
+        )
+        tried.append([finer.resolution(), out.stats["unseen"]])
         spent += out.stats["total_s"]
     out.stats.update(tried=tried, resolution=tried[-1][0], total_s=spent)
     return out
 
 
-def _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, check_unseen):
-    """One mesh at one resolution (see mesh); `check_unseen` counts the unseen cells (fsurf.mesh.unseen)."""
+def _mesh_once(
+    source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, check_unseen, planes=None
+):
+    """One mesh on one lattice (see mesh): (the Mesh, the cells (U, 3) that hide surface their corners do not
+    show, found where `check_unseen` (fsurf.mesh.unseen), the Grid); `planes`: a refined lattice's."""
     from fsurf.scene import Scene, normalise_bounds, scene_from_text
 
     start = time.perf_counter()
@@ -377,7 +438,7 @@ def _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progres
         raise FsurfError("a mesh needs bounds (the box to mesh in), e.g. --bounds -1:1; 'bounds none' cannot be meshed")
     if block < 2 or block & (block - 1):
         raise FsurfError(f"the block size must be a power of two, got {block}")
-    prep = prepare(scene, resolution, cap)
+    prep = prepare(scene, resolution, cap, planes)
     prep.check_unseen = bool(check_unseen)
     if check_unseen:
         prep.with_slope()
@@ -398,18 +459,20 @@ def _mesh_once(source, bounds, resolution, cap, env, workers, scheduler, progres
     else:
         results = _threaded(prep, origins, block, progress)
     t1 = time.perf_counter()
+    hidden = np.concatenate([np.zeros((0, 3), np.int64), *(r.unseen_cells for r in results)])
     out = assemble(results)
     out.stats.update(
         blocks=int(len(origins)),
         packet=use_packet,
         cells=list(prep.grid.cells),
         cell_size=float(prep.grid.size.max()),
+        smallest_cell=prep.grid.smallest(),
         compile_s=compile_s,
         blocks_s=t1 - t0,
         assemble_s=time.perf_counter() - t1,
         total_s=time.perf_counter() - start,
     )
-    return out
+    return out, hidden, prep.grid
 
 
 def assemble(results: list[BlockResult]) -> Mesh:
@@ -529,6 +592,7 @@ def _dispatched(text, scene, resolution, cap, origins, block, workers, scheduler
             origins=tuple(map(tuple, chunk)),
             packet=prep.packet is not None,
             check_unseen=prep.check_unseen,
+            planes=prep.grid.planes,
         )
         for chunk in np.array_split(origins, max(1, math.ceil(len(origins) / BLOCKS_PER_TASK)))
         if len(chunk)
@@ -555,6 +619,7 @@ class MeshTask:
     key: object = None
     packet: bool = False  # with F's packet kernel (compiled by the caller; a worker on another machine compiles it)
     check_unseen: bool = False  # count the cells that hold surface their corners do not show
+    planes: tuple | None = None  # a refined lattice's planes (Grid.planes); None: the resolution's uniform one
 
     def run(self, progress=None) -> list[BlockResult]:
         from fsurf.scene import scene_from_text
@@ -562,7 +627,7 @@ class MeshTask:
         return self.run_scene(scene_from_text(self.text, source=self.source), progress)
 
     def run_scene(self, scene, progress=None) -> list[BlockResult]:
-        prep = prepare(scene, self.resolution, self.cap)
+        prep = prepare(scene, self.resolution, self.cap, self.planes)
         if self.packet:
             prep.with_packet(compile=True)
         prep.check_unseen = self.check_unseen

@@ -2,7 +2,9 @@
 
 Each stage is serial and releases the GIL: fsurf.app.mesh runs blocks side by side on threads.
 
-The finest cells form a lattice over the box (n cells an axis, corners shared).
+The finest cells form a lattice over the box (n cells an axis, corners shared):
+uniform, or with planes added where `refine` found surface the corners miss
+(each axis's planes then listed in `grid`; every position comes from _coord).
 A block is B×B×B cells; its work, in four compiled stages:
 
 1. `candidates`: an octree over the block (and the one layer of cells below
@@ -52,16 +54,21 @@ JACOBI_SWEEPS = 8
 
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
 
-# `grid`: float64[10] = lo (3), hi (3), cell size (3), cap (0/1); `n`: int64[4] cells per axis, then the
-# block side (keys number cells block by block, see _lin).
+# `grid`: float64[11 + ...] = lo (3), hi (3), cell size (3), cap (0/1), then 0 for a uniform lattice, or 1
+# and where each axis's table of coordinates starts in `grid` (3), then the tables (n + 1 values an axis,
+# lo to hi: a lattice refined where cells hide surface, fsurf.app.mesh.Grid.split); `n`: int64[4] cells per
+# axis, then the block side (keys number cells block by block, see _lin).
 
 
 @_jit(inline="always")
 def _coord(grid, n, axis, i):
-    """The lattice coordinate i on an axis: exactly the box's faces at 0 and n."""
+    """The lattice coordinate i on an axis: exactly the box's faces at 0 and n; from the axis's table
+    where the lattice has one (a cell i of any size, from its planes i and i + 1)."""
     if i >= n[axis]:
         return grid[3 + axis]
-    return grid[axis] + i * grid[6 + axis]
+    if grid[10] == 0.0 or i < 0:
+        return grid[axis] + i * grid[6 + axis]
+    return grid[int(grid[11 + axis]) + i]
 
 
 @_jit(inline="always")

@@ -13,7 +13,8 @@ It finds such surface where it is at least 1/2^DEPTH of a cell thick (and
 may find thinner); it never reports a cell that holds no surface (F undefined
 counts as outside, as it does for the mesh).
 fsurf.app.mesh counts these cells (`unseen` in the stats) and, with
-`refine`, meshes again at twice the resolution until there are none.
+`refine`, cuts them in half by planes across the lattice and meshes again
+until there are none.
 """
 
 from __future__ import annotations

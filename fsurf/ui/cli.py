@@ -255,8 +255,8 @@ def _parser() -> argparse.ArgumentParser:
         "--refine",
         action="store_true",
         help=_help(
-            "where interval bounds find surface the cells' corners miss (a wall thinner than a cell), mesh again "
-            "at twice the resolution, up to 8 times",
+            "where interval bounds find surface the cells' corners miss (a wall thinner than a cell), cut those "
+            "cells in half (planes across the lattice: no seams) and mesh again, down to cells 8 times smaller",
             "off",
         ),
     )
@@ -582,7 +582,7 @@ def _mesh(args) -> int:
     print(f"wrote {args.output}: {s['triangles']:,} triangles, {len(made.vertices):,} vertices")
     if args.stats:
         print(
-            f"cells {'x'.join(map(str, s['cells']))} ({s['cell_size']:.3g} each), blocks {s['blocks']}, "
+            f"cells {'x'.join(map(str, s['cells']))} ({_cell_sizes(s)}), blocks {s['blocks']}, "
             f"cells sampled {s['cells_tested']:,}, vertices not moved onto the surface {s['unprojected']:,}, "
             f"tube fans {s['tube_fans']:,}, faces lost {s['faces_lost'] + s['quads_dropped']:,}\n"
             f"time: compile {s['compile_s']:.3f} s, blocks {s['blocks_s']:.3f} s, assemble {s['assemble_s']:.3f} s, "
@@ -592,6 +592,12 @@ def _mesh(args) -> int:
             steps = ", ".join(f"{n} ({unseen:,} cells hiding surface)" for n, unseen in s["tried"])
             print(f"refine: resolutions {steps}")
     return 0
+
+
+def _cell_sizes(stats: dict) -> str:
+    """ "0.0375 each", or for a lattice that `--refine` cut, its smallest and largest cells."""
+    small, large = stats.get("smallest_cell", stats["cell_size"]), stats["cell_size"]
+    return f"{large:.3g} each" if small >= large * (1 - 1e-9) else f"{small:.3g} to {large:.3g}"
 
 
 def _sample(args) -> int:

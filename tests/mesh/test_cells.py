@@ -149,6 +149,31 @@ def test_refine_finds_a_shell_the_corners_miss_and_meshes_it_whole():
     assert sphere.stats["tried"] == [[12, 0]]
 
 
+def test_refine_cuts_only_the_slabs_of_the_cells_that_hide_a_plate():
+    """A plate 0.016 thick between the lattice's planes, beside a ball: lost at 32 (cells 0.075); `refine`
+    cuts the cells that hide it by planes across the lattice, not the whole lattice: one lattice of cells
+    of two and more sizes, no seams (watertight), every vertex on F = 0, the area of ball and plate."""
+    text = "min(x^2 + y^2 + z^2 - 0.36, max(abs(x - 0.77) - 0.008, max(abs(y) - 0.5, abs(z) - 0.5))) = 0"
+    bounds = (-1.2, 1.2)
+    coarse = mesh(text, bounds=bounds, resolution=32, packet=False)
+    refined = mesh(text, bounds=bounds, resolution=32, packet=False, refine=True)
+    exact = 4 * np.pi * 0.36 + 2 * 1.0 + 4 * 0.016  # the ball, the plate's two faces and its four sides
+    assert trimesh.Trimesh(coarse.vertices, coarse.faces, process=False).area < 0.75 * exact  # the plate is lost
+    tried = refined.stats["tried"]
+    assert tried[0][0] == 32 and tried[0][1] > 0 and tried[-1][1] == 0 and refined.stats["resolution"] > 32
+    cells = refined.stats["cells"]
+    uniform = refined.stats["resolution"]  # the finest cell's: what refining the whole lattice would mesh at
+    assert max(cells) < 0.6 * uniform and cells[0] < 40  # x: the plate's slab alone is cut (twice)
+    tm = trimesh.Trimesh(refined.vertices, refined.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent
+    assert abs(tm.area - exact) < 0.03 * exact
+    x, y, z = refined.vertices.T
+    f = np.minimum(
+        x**2 + y**2 + z**2 - 0.36, np.maximum(np.abs(x - 0.77) - 0.008, np.maximum(np.abs(y), np.abs(z)) - 0.5)
+    )
+    assert np.abs(f).max() < 1e-9  # on the surface: each vertex placed within its own (uneven) cell
+
+
 # F's bounds narrowed by the mean-value form (fsurf.mesh.cells.narrowed): still bounds, and narrower
 NARROWED = [
     TORUS,
