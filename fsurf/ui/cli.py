@@ -32,7 +32,7 @@ import time
 
 from fsurf.errors import FsurfError
 from fsurf.lang.words import ORBIT_KEYS
-from fsurf.ui.terminal import IMAGE_MODES
+from fsurf.ui.terminal import IMAGE_MODES, quiet_stdout
 from fsurf.version import __version__
 
 # option → the statement it becomes
@@ -775,7 +775,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "serve":
             from fsurf.ui.serve import serve
 
-            return serve(args.idle)
+            return serve(main, args.idle)
         if args.command == "gallery":
             from fsurf.app import gallery
 
@@ -793,7 +793,7 @@ def main(argv: list[str] | None = None) -> int:
         print(err, file=sys.stderr)
         return 2
     except BrokenPipeError:  # `fsurf render ... --stats | head -1`: the reader left; nothing more to say
-        _quiet_stdout()
+        quiet_stdout()
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -801,23 +801,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"  # fsurf.app.batch reads it too; written here so that --help imports nothing
-
-
-def _quiet_stdout() -> None:
-    """Point stdout (and stderr, if it is the closed pipe too) at /dev/null, so Python's final flush is silent."""
-    import os
-
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (BrokenPipeError, OSError, ValueError):
-            try:
-                os.dup2(devnull, stream.fileno())
-            except (OSError, ValueError):
-                pass
-    os.dup2(devnull, sys.stdout.fileno())
-    os.close(devnull)
 
 
 def add_dispatch_arguments(parser, what: str = "the renders") -> None:

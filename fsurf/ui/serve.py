@@ -170,9 +170,9 @@ def ask(sock: socket.socket, argv: list[str]) -> int | None:
             except BrokenPipeError:  # our reader left (`| head -1`): stop the command, and stay quiet as main does
                 with contextlib.suppress(OSError):
                     _send(sock, {"interrupt": True})
-                from fsurf.ui.cli import _quiet_stdout
+                from fsurf.ui.terminal import quiet_stdout
 
-                _quiet_stdout()
+                quiet_stdout()
                 return 2
             except (OSError, ValueError) as err:
                 print(f"fsurf serve stopped before the command finished ({err}); run it again", file=sys.stderr)
@@ -275,14 +275,12 @@ def _as_the_client(message: dict, request: _Request):
         os.chdir(saved_cwd)
 
 
-def _run_command(message: dict, request: _Request) -> int:
-    """`fsurf ARGV` as main runs it, in the client's folder and environment; its exit status."""
-    from fsurf.ui.cli import main
-
+def _run_command(command, message: dict, request: _Request) -> int:
+    """`fsurf ARGV` as `command` (fsurf.ui.cli.main) runs it, in the client's folder and environment; its status."""
     try:
         with _as_the_client(message, request):
             try:
-                return main(list(message["argv"]))  # an explicit argv: main never sends it to a server
+                return command(list(message["argv"]))  # an explicit argv: main never sends it to a server
             except SystemExit as exit:  # argparse's errors and --version
                 code = exit.code
                 return code if isinstance(code, int) else (0 if code is None else 1)
@@ -302,8 +300,8 @@ def _run_command(message: dict, request: _Request) -> int:
 class _Server:
     """The listening socket, the command running now, and the signal policy between them."""
 
-    def __init__(self, path: Path, idle_minutes: float, log):
-        self.path, self.idle_minutes, self.log = path, idle_minutes, log
+    def __init__(self, command, path: Path, idle_minutes: float, log):
+        self.command, self.path, self.idle_minutes, self.log = command, path, idle_minutes, log
         self.request: _Request | None = None
 
     def on_sigint(self, signum, frame) -> None:
@@ -342,7 +340,7 @@ class _Server:
         threading.Thread(target=request.watch, args=(replies,), name="fsurf-serve-client", daemon=True).start()
         status = 130
         try:
-            status = _run_command(message, request)
+            status = _run_command(self.command, message, request)
         except _Stop:
             request.send({"stream": "err", "text": "interrupted: fsurf serve was stopped\n"})
             raise
@@ -395,8 +393,9 @@ def _same_user(conn: socket.socket) -> bool:
     return uid == os.getuid()
 
 
-def serve(idle_minutes: float = IDLE_MINUTES, log=None, warm: bool = True) -> int:
-    """Serve this code's clients until Ctrl-C, SIGTERM or `idle_minutes` without one; returns the exit status."""
+def serve(command, idle_minutes: float = IDLE_MINUTES, log=None, warm: bool = True) -> int:
+    """Run `command(argv)` (fsurf.ui.cli.main, which imports this module) for this code's clients until Ctrl-C,
+    SIGTERM or `idle_minutes` without one; returns the exit status."""
     import signal
 
     from fsurf.errors import FsurfError
@@ -424,7 +423,7 @@ def serve(idle_minutes: float = IDLE_MINUTES, log=None, warm: bool = True) -> in
     listener.bind(str(path))
     listener.listen(16)
     listener.settimeout(idle_minutes * 60)
-    server = _Server(path, idle_minutes, log)
+    server = _Server(command, path, idle_minutes, log)
     handlers = signal.signal(signal.SIGINT, server.on_sigint), signal.signal(signal.SIGTERM, server.on_sigterm)
     try:
         if warm:

@@ -304,3 +304,18 @@ def terminal_preview(rgba, columns: int, rows: int) -> str:
         ]
         lines.append("".join(cells) + "\x1b[0m")
     return "\n".join(lines)
+
+
+def quiet_stdout() -> None:
+    """Point stdout (and stderr, if it is the closed pipe too) at /dev/null, so Python's final flush is silent."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            try:
+                os.dup2(devnull, stream.fileno())
+            except (OSError, ValueError):
+                pass
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)

@@ -66,7 +66,8 @@ def test_version():
 def test_help_imports_none_of_the_heavy_stages():
     done = subprocess.run(
         [sys.executable, "-c", "import sys; from fsurf.ui import cli; cli._parser().format_help(); "
-         "print(sorted(m for m in ('sympy', 'numba', 'numpy', 'lark', 'OpenImageIO', 'prompt_toolkit') if m in sys.modules))"],
+         "print(sorted(m for m in ('sympy', 'numba', 'numpy', 'lark', 'OpenImageIO', 'prompt_toolkit')"
+         " if m in sys.modules))"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
