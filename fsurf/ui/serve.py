@@ -41,6 +41,7 @@ from fsurf.version import __version__
 COMMANDS = ("render", "run", "mesh", "animate", "sample")  # one-shot commands that read no standard input
 SWITCH = "FSURF_SERVER"  # "0": never ask a server
 IDLE_MINUTES = 30.0
+BUSY_SECONDS = 1.0  # a server that has not taken a command within this is running another's
 _KEYED_ENV = ("FSURF_", "NUMBA_", "XDG_CACHE_HOME", "HOME", "PYTHONPATH")  # what imports and caches read
 
 
@@ -149,6 +150,13 @@ def ask(sock: socket.socket, argv: list[str]) -> int | None:
             _send(sock, request)
         except OSError:  # the server went between connect and now: the command runs here instead
             return None
+        try:
+            _wait_for_start(sock, replies)
+        except KeyboardInterrupt:  # while waiting in line: the server drops the command when it gets to it
+            with contextlib.suppress(OSError):
+                _send(sock, {"interrupt": True})
+            print("interrupted", file=sys.stderr)
+            return 130
         while True:
             try:
                 message = next(replies, None)
@@ -157,6 +165,8 @@ def ask(sock: socket.socket, argv: list[str]) -> int | None:
                     return 1
                 if "exit" in message:
                     return message["exit"]
+                if "started" in message:
+                    continue
                 stream = sys.stdout if message.get("stream") == "out" else sys.stderr
                 stream.write(message["text"])
                 stream.flush()
@@ -177,6 +187,25 @@ def ask(sock: socket.socket, argv: list[str]) -> int | None:
             except (OSError, ValueError) as err:
                 print(f"fsurf serve stopped before the command finished ({err}); run it again", file=sys.stderr)
                 return 1
+
+
+def _wait_for_start(sock: socket.socket, replies: _Lines) -> None:
+    """Say so when the server is busy with another client's command (it runs one at a time), then wait."""
+    sock.settimeout(BUSY_SECONDS)
+    try:
+        if b"\n" not in replies.buffer:
+            chunk = sock.recv(65536)
+            replies.buffer += chunk
+            if not chunk:
+                return  # closed: the main loop says so
+    except TimeoutError:
+        print(
+            "fsurf serve is busy with another command; waiting for it (FSURF_SERVER=0 runs this one on its own)",
+            file=sys.stderr,
+            flush=True,
+        )
+    finally:
+        sock.settimeout(None)
 
 
 def _isatty(stream) -> bool:
@@ -335,6 +364,7 @@ class _Server:
         except (StopIteration, OSError, ValueError):
             return
         request = _Request(conn, message)
+        request.send({"started": True})  # the client stops waiting in line
         self.request = request
         start = time.perf_counter()
         threading.Thread(target=request.watch, args=(replies,), name="fsurf-serve-client", daemon=True).start()

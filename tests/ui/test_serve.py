@@ -151,6 +151,7 @@ def test_ctrl_c_stops_the_served_render_and_no_file_appears(server, tmp_path):
         proc.kill()
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
+    assert "busy" not in stderr  # the server took it at once (and said so) though it ran for seconds
     assert wait_for(lambda: server.served() == before + 1, timeout=60)
     time.sleep(0.5)
     assert list(tmp_path.iterdir()) == []  # no image, and no hidden half-written one
@@ -182,3 +183,44 @@ def test_a_second_server_for_the_same_settings_says_so_and_leaves(server, tmp_pa
     assert r.returncode == 0
     assert "runs already" in r.stderr
     assert server.proc.poll() is None
+
+
+def test_stopping_the_server_stops_its_command_and_tells_the_client(tmp_path):
+    own = Server(tmp_path, environment(FSURF_TEST_SERVER=uuid.uuid4().hex))
+    work = tmp_path / "work"
+    work.mkdir()
+    render = ("render", EQUATION, "--size", "1600x1600", "--aa", "3", "--set", "adaptive_aa=0", "-o", "big.png")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fsurf", *render], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=own.env, cwd=work,
+    )  # fmt: skip
+    try:
+        time.sleep(2.0)
+        assert proc.poll() is None, "the render ended before the server was stopped"
+        own.proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=240)
+        assert own.proc.wait(timeout=60) == 0
+    finally:
+        proc.kill()
+        own.stop()
+    assert proc.returncode == 130 and "fsurf serve was stopped" in stderr, stderr
+    assert list(work.iterdir()) == []
+    assert not own.socket.exists()  # it removed its socket
+
+
+def test_a_command_that_waits_for_another_says_so_and_then_runs(server, tmp_path):
+    # the server runs one command at a time: the second client says it waits, and gets its image after
+    first = subprocess.Popen(
+        [sys.executable, "-m", "fsurf", "render", EQUATION, "--size", "900x900", "--aa", "3", "-o", "first.png"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=server.env, cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        time.sleep(1.0)
+        assert first.poll() is None, "the first render ended before the second was sent"
+        second = fsurf("render", EQUATION, "--size", "16x16", "-o", "second.png", env=server.env, cwd=tmp_path)
+        first.communicate(timeout=240)
+    finally:
+        first.kill()
+    assert first.returncode == 0 and second.returncode == 0, second.stderr
+    assert "fsurf serve is busy with another command; waiting" in second.stderr
+    assert (tmp_path / "first.png").exists() and (tmp_path / "second.png").exists()
