@@ -5,11 +5,11 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 from helpers.cache import fresh_cache
+from helpers.waiting import wait_for
 
 EQUATION = "x^2 + y^2 + z^2 + 0.3 sin(7x) sin(7y) = 1.0625"
 
@@ -25,15 +25,6 @@ def threads(pid: int) -> int:
     except OSError:
         return 0
     return int(re.search(r"^Threads:\s+(\d+)", status, re.MULTILINE).group(1))
-
-
-def wait_for(condition, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="watches the render's threads in /proc")

@@ -15,6 +15,7 @@ import uuid
 from pathlib import Path
 
 import pytest
+from helpers.waiting import wait_for
 
 pytestmark = pytest.mark.skipif(not hasattr(__import__("socket"), "AF_UNIX"), reason="fsurf serve needs Unix sockets")
 
@@ -24,15 +25,6 @@ EQUATION = "sin(x) sin(y) sin(z) = -0.1"
 def environment(**extra) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "FSURF_SERVER"}
     return {**env, **extra}
-
-
-def wait_for(condition, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 class Server:
