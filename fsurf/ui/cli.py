@@ -595,7 +595,7 @@ def _mesh(args) -> int:
 
 
 def _cell_sizes(stats: dict) -> str:
-    """ "0.0375 each", or for a lattice that `--refine` cut, its smallest and largest cells."""
+    """The lattice's cell size ("0.0375 each"), or its smallest and largest where `--refine` cut it."""
     small, large = stats.get("smallest_cell", stats["cell_size"]), stats["cell_size"]
     return f"{large:.3g} each" if small >= large * (1 - 1e-9) else f"{small:.3g} to {large:.3g}"
 
