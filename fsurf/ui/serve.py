@@ -54,16 +54,15 @@ def _sources() -> list[Path]:
     return sorted(files)
 
 
-def key(environ=None) -> str:
+def key() -> str:
     """What the client and the server must share: fsurf's code, the Python that runs it, import-time settings."""
-    environ = os.environ if environ is None else environ
     digest = hashlib.sha256(f"{__version__}\0{sys.executable}\0{sys.version}".encode())
     for path in _sources():
         stat = path.stat()
         digest.update(f"\0{path}\0{stat.st_size}\0{stat.st_mtime_ns}".encode())
-    for name in sorted(environ):
+    for name in sorted(os.environ):
         if name != SWITCH and name.startswith(_KEYED_ENV):
-            digest.update(f"\0{name}={environ[name]}".encode())
+            digest.update(f"\0{name}={os.environ[name]}".encode())
     return digest.hexdigest()[:24]
 
 
@@ -71,9 +70,9 @@ def _folder() -> Path:
     return Path(tempfile.gettempdir()) / f"fsurf-{os.getuid()}"
 
 
-def socket_path(environ=None) -> Path:
+def socket_path() -> Path:
     """The socket of a server for this code and these settings (a short path: Unix sockets allow 107 bytes)."""
-    return _folder() / f"{key(environ)}.sock"
+    return _folder() / f"{key()}.sock"
 
 
 def _private_folder() -> Path:
@@ -96,10 +95,11 @@ def wanted(argv: list[str]) -> bool:
     return not any(arg in ("-h", "--help", "-") for arg in argv[1:])
 
 
-def connect() -> socket.socket | None:
-    """A connection to this code's server, or None when there is none (or a dead one left its socket)."""
+def connect(path: Path | None = None) -> socket.socket | None:
+    """A connection to the server at `path` (default: this code's), or None when there is none (or a dead
+    one left its socket)."""
     try:
-        path = socket_path()
+        path = socket_path() if path is None else path
         if not path.exists():
             return None
         client = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -247,8 +247,8 @@ class _Relay(io.TextIOBase):
 class _Request:
     """One client's command: its connection, and whether the client asked to stop it (or went away)."""
 
-    def __init__(self, conn: socket.socket, message: dict):
-        self.conn, self.message = conn, message
+    def __init__(self, conn: socket.socket):
+        self.conn = conn
         self.lock = threading.Lock()
         self.running = True
         self.stopped = False
@@ -329,8 +329,8 @@ def _run_command(command, message: dict, request: _Request) -> int:
 class _Server:
     """The listening socket, the command running now, and the signal policy between them."""
 
-    def __init__(self, command, path: Path, idle_minutes: float, log):
-        self.command, self.path, self.idle_minutes, self.log = command, path, idle_minutes, log
+    def __init__(self, command, idle_minutes: float, log):
+        self.command, self.idle_minutes, self.log = command, idle_minutes, log
         self.request: _Request | None = None
 
     def on_sigint(self, signum, frame) -> None:
@@ -363,7 +363,7 @@ class _Server:
             message = next(replies)
         except (StopIteration, OSError, ValueError):
             return
-        request = _Request(conn, message)
+        request = _Request(conn)
         request.send({"started": True})  # the client stops waiting in line
         self.request = request
         start = time.perf_counter()
@@ -423,26 +423,26 @@ def _same_user(conn: socket.socket) -> bool:
     return uid == os.getuid()
 
 
-def serve(command, idle_minutes: float = IDLE_MINUTES, log=None, warm: bool = True) -> int:
+def serve(command, idle_minutes: float = IDLE_MINUTES) -> int:
     """Run `command(argv)` (fsurf.ui.cli.main, which imports this module) for this code's clients until Ctrl-C,
     SIGTERM or `idle_minutes` without one; returns the exit status."""
     import signal
 
     from fsurf.errors import FsurfError
 
-    def say(line: str) -> None:
+    def log(line: str) -> None:
         print(f"fsurf serve: {line}", file=sys.stderr, flush=True)
 
-    log = log or say
     if not hasattr(socket, "AF_UNIX"):
         raise FsurfError("fsurf serve needs Unix sockets, which this system lacks")
     if idle_minutes <= 0:
         raise FsurfError(f"--idle must be more than 0 minutes, got {idle_minutes:g}")
     try:
-        path = _private_folder() / socket_path().name
+        _private_folder()
     except OSError as err:
         raise FsurfError(f"cannot make the server's socket folder: {err}") from None
-    probe = connect()
+    path = socket_path()
+    probe = connect(path)
     if probe is not None:
         probe.close()
         log(f"a server for this fsurf and these settings runs already ({path})")
@@ -453,14 +453,13 @@ def serve(command, idle_minutes: float = IDLE_MINUTES, log=None, warm: bool = Tr
     listener.bind(str(path))
     listener.listen(16)
     listener.settimeout(idle_minutes * 60)
-    server = _Server(command, path, idle_minutes, log)
+    server = _Server(command, idle_minutes, log)
     handlers = signal.signal(signal.SIGINT, server.on_sigint), signal.signal(signal.SIGTERM, server.on_sigterm)
     try:
-        if warm:
-            try:
-                _warm(log)
-            except Exception as err:  # a bug, or a broken cache: commands still run, each loading what it needs
-                log(f"warming up failed ({type(err).__name__}: {err}); serving without it")
+        try:
+            _warm(log)
+        except Exception as err:  # a bug, or a broken cache: commands still run, each loading what it needs
+            log(f"warming up failed ({type(err).__name__}: {err}); serving without it")
         log(f"ready on {path}: fsurf {', '.join(COMMANDS)} now run in this process; Ctrl-C stops it")
         server.run(listener)
     except (_Stop, KeyboardInterrupt):
