@@ -141,11 +141,17 @@ class Entry:
     `signature` is a function returning the signature (numba types are made
     only when needed). `estimate_s` is what compiling it took on a 2-core
     machine, the figure a first compile announces until this machine has
-    timed its own (kept in the cache folder's compile_times.json).
+    timed its own (kept in the cache folder's compile_times.json). `parallel`
+    False compiles it without numba's parfors: its caller runs it on threads
+    of its own (numba's parallel lowering compiles the loop's body apart, with
+    all it calls, which costs seconds more).
     """
 
-    def __init__(self, name: str, function: Callable, signature: Callable, estimate_s: float = 5.0):
+    def __init__(
+        self, name: str, function: Callable, signature: Callable, estimate_s: float = 5.0, parallel: bool = True
+    ):
         self.name, self.function, self.signature, self.estimate_s = name, function, signature, estimate_s
+        self.parallel = parallel
         self._loaded = None
         self._lock = threading.Lock()
         ENTRIES[name] = self
@@ -156,7 +162,7 @@ class Entry:
         from numba import njit
 
         with compiled_modules():
-            return njit(parallel=True, cache=True, nogil=True, error_model="numpy")(self.function)
+            return njit(parallel=self.parallel, cache=True, nogil=True, error_model="numpy")(self.function)
 
     def cached(self) -> bool:
         """Whether numba's cache holds this entry's machine code for this machine (True when it cannot tell)."""

@@ -28,8 +28,9 @@ where a proof would take more than fsurf.march.proven.BUDGET interval evaluation
 answered by dense stepping and marked unproven (`status` UNPROVEN): a budget
 that runs out never turns into a silent miss.
 
-Threads take tiles in an interleaved order (neighbouring tiles cost alike,
-so each thread gets a share of every part of the image), one tile at a time.
+Threads take the tiles a few at a time, each the next few when it is done
+(`_on_threads`): tiles cost what their part of the surface costs, so a
+thread that drew cheap ones takes more, and no core waits for the other.
 The per-ray work keeps each ray's state in arrays indexed by ray, so a packet
 of rays can later step together.
 """
@@ -38,11 +39,13 @@ from __future__ import annotations
 
 import functools
 import math
+import queue
+import threading
 from collections.abc import Callable
 
 import numba
 import numpy as np
-from numba import njit, prange, types
+from numba import njit, types
 
 from fsurf.jitcache import Entry
 from fsurf.kernels.inclusion import fdown as down
@@ -51,7 +54,7 @@ from fsurf.kernels.pruned import slope_type, value_type
 from fsurf.kernels.signatures import surface_type
 from fsurf.march import proven
 from fsurf.march.proven import HIT, STACK, TOUCH, UNPROVEN_EMPTY, UNPROVEN_HIT, monotone, near_zero
-from fsurf.march.rays import Hits, MarchSettings, at, box_array, clip, finite, refine
+from fsurf.march.rays import Hits, MarchSettings, at, box_array, clip, copy_row, finite, refine
 
 TOP = 16  # rays per side of a top tile
 MONO_RAYS = 64  # cells of at most this many rays are bounded with ∇F·d too (the slope kernel)
@@ -60,7 +63,8 @@ SWEEP_STEPS = 24  # Lipschitz steps a ray may take through a leaf cell before fs
 SAFE = 1.0 - 2.0**-20  # Lipschitz steps are shortened by this factor, against rounding in |F|
 ASPECT = 1.0  # a cell is cut in depth while it is deeper than ASPECT times its width
 CELL_STACK = 512  # pending cells per tile
-CHUNK_TILES = 64  # tiles per compiled call: Ctrl-C and progress are checked between calls
+CHUNK_TILES = 8  # at most this many tiles per compiled call: threads take the next chunk when done, and Ctrl-C and
+# progress are checked between chunks
 
 # each pixel's answer: how much of it is proven
 PROVEN, DECIDED, UNPROVEN = 0, 1, 2  # DECIDED: a touch or a pole told apart at tol, not by a proof
@@ -277,7 +281,7 @@ def _tile(surface, value, slope, o, d, rows, box, p, tol, reach, nchoices, share
             m = 0.5 * (ta + tb)
             for a, b in ((m, tb), (ta, m)):  # the far half waits, the near half goes first
                 cell_k[top], cell_a[top], cell_b[top] = k, a, b
-                cell_c[top, :] = out_c
+                copy_row(cell_c, top, out_c)
                 top += 1
         else:
             # into the sub-tiles, and in depth too when theirs would be deeper than wide (an octree's step):
@@ -287,7 +291,7 @@ def _tile(surface, value, slope, o, d, rows, box, p, tol, reach, nchoices, share
                 if a < b:
                     for q in range(kids[k, 0] + kids[k, 1] - 1, kids[k, 0] - 1, -1):
                         cell_k[top], cell_a[top], cell_b[top] = q, a, b
-                        cell_c[top, :] = out_c
+                        copy_row(cell_c, top, out_c)
                         top += 1
     for r in range(n):
         searched = min(out_t[r], state[r, T1]) - state[r, T0]
@@ -429,11 +433,11 @@ def _lipschitz_ray(surface, slope, o, d, p, r, a, b, tol, steep, sweep, state, c
 
 def _march_tiles(surface, value, slope, origins, directions, tiles, tile_rows, tile_cols, box, params, settings,
                  nchoices, share, budget, shape, t_out, grad_out, work_out, status_out, cells):  # fmt: skip
-    """The tiles listed (indices into the grid of tile_rows × tile_cols tiles over the rays), one thread each."""
+    """The tiles listed (indices into the grid of tile_rows × tile_cols tiles over the rays), in turn."""
     h, w = origins.shape[0], origins.shape[1]
     per_row = (w + tile_cols - 1) // tile_cols
     tol, reach = settings[2], settings[4]
-    for q in prange(tiles.shape[0]):
+    for q in range(tiles.shape[0]):
         tile = tiles[q]
         i0, j0 = (tile // per_row) * tile_rows, (tile % per_row) * tile_cols
         i1, j1 = min(h, i0 + tile_rows), min(w, j0 + tile_cols)
@@ -465,7 +469,7 @@ def _signature():
     )  # fmt: skip
 
 
-ENTRY = Entry("certified marcher", _march_tiles, _signature, estimate_s=40.0)
+ENTRY = Entry("certified marcher", _march_tiles, _signature, estimate_s=35.0, parallel=False)
 
 
 def load() -> Callable:
@@ -483,14 +487,58 @@ def budget(settings: MarchSettings) -> int:
     return max(1, min(proven.BUDGET, settings.max_steps))
 
 
-def interleaved(tiles: np.ndarray, threads: int) -> np.ndarray:
-    """The tiles in the order that deals neighbouring tiles to different threads.
+def _on_threads(chunks: list, march_chunk: Callable, threads: int, progress: Callable[[float], None] | None) -> None:
+    """march_chunk(chunk) for every chunk, on `threads` threads that each take the next chunk when done.
 
-    prange gives each thread one contiguous run of iterations; taking every
-    `threads`-th tile into each run gives each thread a share of every part of
-    the image, so a costly region (a detailed part of the surface) is shared.
+    The compiled marcher releases the GIL, so the threads march side by side.
+    Ctrl-C (KeyboardInterrupt in this thread) lets each thread finish its
+    chunk, takes no more, and goes on up; so does a thread's error.
     """
-    return np.ascontiguousarray(np.concatenate([tiles[start::threads] for start in range(threads)]), dtype=np.int64)
+    done = 0
+    if threads <= 1 or len(chunks) <= 1:
+        for chunk in chunks:
+            march_chunk(chunk)
+            done += 1
+            if progress is not None:
+                progress(done / len(chunks))
+        return
+    pending, finished, stop = queue.SimpleQueue(), queue.SimpleQueue(), threading.Event()
+    for chunk in chunks:
+        pending.put(chunk)
+
+    def work():
+        try:
+            while not stop.is_set():
+                try:
+                    chunk = pending.get_nowait()
+                except queue.Empty:
+                    return
+                march_chunk(chunk)
+                finished.put(None)
+        except BaseException as error:  # noqa: BLE001 — handed to the caller's thread
+            stop.set()
+            finished.put(error)
+
+    workers = [threading.Thread(target=work, name=f"fsurf-march-{k}", daemon=True) for k in range(threads)]
+    for worker in workers:
+        worker.start()
+    try:
+        while done < len(chunks):
+            try:
+                message = finished.get(timeout=0.1)
+            except queue.Empty:
+                if not any(worker.is_alive() for worker in workers):
+                    raise RuntimeError("fsurf's marcher threads ended before the march") from None
+                continue
+            if message is not None:
+                raise message
+            done += 1
+            if progress is not None:
+                progress(done / len(chunks))
+    finally:
+        stop.set()
+        for worker in workers:
+            worker.join()
 
 
 CELL_FIGURES = ("value_bounded", "slope_bounded", "culled", "monotone", "finished_per_ray", "cut")
@@ -517,6 +565,8 @@ def march(
     `set skip_empty=0`), and its answer is the same whoever asks. Tiles go to
     the compiled marcher CHUNK_TILES at a time, so Ctrl-C (KeyboardInterrupt)
     stops a render between calls and `progress` hears the fraction done.
+    The calls run on numba's number of threads (`set threads`), each thread
+    taking the next chunk when it is done with one (`_on_threads`).
 
     The Hits carry `proof` (PROVEN, DECIDED or UNPROVEN per ray),
     `interval_evals` (own ones plus shares of the shared cells'),
@@ -538,15 +588,20 @@ def march(
     cells = np.zeros((len(LEVELS), 6), dtype=np.int64)
     box, p, s = box_array(bounds), np.ascontiguousarray(params, dtype=np.float64), settings.array()
     threads = numba.get_num_threads()
-    chunk = CHUNK_TILES if grid else CHUNK_TILES * TOP * TOP
-    for start in range(0, count, chunk):
-        tiles = interleaved(np.arange(start, min(count, start + chunk)), threads)
+    # a few chunks per thread at least, so that a thread that drew cheap tiles takes more
+    chunk = max(1, min(CHUNK_TILES if grid else CHUNK_TILES * TOP * TOP, count // (8 * threads)))
+    chunks = [np.arange(start, min(count, start + chunk), dtype=np.int64) for start in range(0, count, chunk)]
+    shape_now, depth_budget = hierarchy(), budget(settings)
+    cells_lock = threading.Lock()
+
+    def march_chunk(tiles):
         counts = np.zeros((len(tiles), len(LEVELS), 6), dtype=np.int64)
         entry(surface, kernels.value, kernels.slope, o, d, tiles, tile_rows, tile_cols, box, p, s, kernels.choices,
-              share, budget(settings), hierarchy(), t, grad, work, status, counts)  # fmt: skip
-        cells += counts.sum(axis=0)
-        if progress is not None:
-            progress(min(count, start + chunk) / count)
+              share, depth_budget, shape_now, t, grad, work, status, counts)  # fmt: skip
+        with cells_lock:
+            cells[...] += counts.sum(axis=0)
+
+    _on_threads(chunks, march_chunk, threads, progress)
     t, grad, work, status = t.reshape(shape), grad.reshape(*shape, 3), work.reshape(*shape, 4), status.reshape(shape)
     hits = Hits(t, grad, np.rint(work[..., POINT]).astype(np.int64))
     hits.interval_evals = work[..., OWN] + work[..., SHARED]

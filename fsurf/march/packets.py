@@ -37,7 +37,7 @@ from numba import njit, prange, types
 from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
-from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments
+from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, clip, copy_row, finite, fixed_arguments
 from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge, turned_twice
 
 BLOCK = 256  # rays a thread takes at a time: small, so that blocks can be handed out evenly
@@ -366,7 +366,7 @@ def _march_block(surface, packet, origins, directions, starts, ends, box, p, set
                 n -= 1
                 if k != n:
                     move(lane, n, k)
-                    state[k, :] = state[n, :]
+                    copy_row(state, k, state[n])
     keep(owned)  # the arrays the borrowed views point into live until here
     keep(state_owned)
 

@@ -41,7 +41,7 @@ from numba import njit
 
 from fsurf.kernels.inclusion import fdown as down
 from fsurf.kernels.inclusion import fup as up
-from fsurf.march.rays import at, finite, refine
+from fsurf.march.rays import at, copy_row, finite, refine
 from fsurf.march.robust import _robust
 
 # what one stretch of a ray can come to
@@ -156,7 +156,7 @@ def _safe(surface, ox, oy, oz, dx, dy, dz, p, u, b, tol):
 @_jit(inline="always")
 def _push(seg_a, seg_b, seg_c, n, a, b, choices):
     seg_a[n], seg_b[n] = a, b
-    seg_c[n, :] = choices
+    copy_row(seg_c, n, choices)
     return n + 1
 
 

@@ -116,6 +116,13 @@ def fixed_arguments(bounds, params: np.ndarray, settings: MarchSettings) -> tupl
 
 
 @_jit(inline="always")
+def copy_row(rows, i, row):
+    """rows[i, :] = row, written out: numba's slice assignment compiles a shape check with its message (seconds)."""
+    for c in range(row.shape[0]):
+        rows[i, c] = row[c]
+
+
+@_jit(inline="always")
 def finite(v):
     return v - v == 0.0
 

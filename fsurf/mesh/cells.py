@@ -835,7 +835,8 @@ def _faces(values, base, n, cells, owned, mask, component_of, arcs):
         for v in range(4):
             du = -1 if v == 0 or v == 3 else 0
             dv = -1 if v == 0 or v == 1 else 0
-            cell[:] = corner
+            for a in range(3):
+                cell[a] = corner[a]
             cell[a1] += du
             cell[a2] += dv
             for a in range(3):

@@ -82,3 +82,67 @@ def test_poles_do_not_hide_roots(equation):
     for x, y, z in r.position[r.hit]:
         f, fx, fy, fz = r.kernel.surface(x, y, z, p)
         assert abs(f) <= tol * math.sqrt(fx * fx + fy * fy + fz * fz)
+
+
+def test_threads_share_the_tiles_and_give_the_same_answers_as_one():
+    """Threads take tiles as they finish (fsurf.march.frustum._on_threads): the hits, their proofs and the
+    work per pixel must be the same on one thread as on two."""
+    import numba
+
+    text = "max(sqrt(x^2 + y^2 + z^2) - 0.8, abs(sin(20x) cos(20y) + sin(20y) cos(20z) + sin(20z) cos(20x)) - 0.3) = 0"
+    view = dict(width=80, height=64, bounds=(-1, 1), eye=(0, 0, 3.2), fov=36)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = fsurf.render(text, **view)
+        numba.set_num_threads(2)
+        two = fsurf.render(text, **view)
+    finally:
+        numba.set_num_threads(before)
+    assert one.hit.mean() > 0.3
+    assert np.array_equal(one.depth, two.depth) and np.array_equal(one.proof, two.proof)
+    assert np.array_equal(one.evals, two.evals)
+    assert one.stats["cells"] == two.stats["cells"]
+
+
+def test_ctrl_c_during_a_threaded_march_stops_every_thread(monkeypatch):
+    """KeyboardInterrupt in the caller's thread (here from the progress callback, as Ctrl-C lands between
+    chunks) leaves the march at once: the threads take no more chunks, and none is left running."""
+    import threading
+
+    import numba
+
+    from fsurf import camera as cameras
+    from fsurf.kernels.pruned import compile_pruned
+    from fsurf.kernels.surface import compile_surface
+    from fsurf.march import frustum
+    from fsurf.scene import scene_from_text
+
+    scene = scene_from_text("sin(x) sin(y) sin(z) = -0.1; size 128x128")
+    expr = scene.equation.expr
+    kernel = compile_surface(expr)
+    origins, directions = cameras.rays(scene.camera, 128, 128, (0.5, 0.5), None)
+    calls, marched = [], []
+    compiled = frustum.load()
+
+    def counted(*args):
+        marched.append(len(args[5]))  # the chunk's tiles
+        return compiled(*args)
+
+    monkeypatch.setattr(frustum, "load", lambda: counted)
+
+    def progress(fraction):
+        calls.append(fraction)
+        raise KeyboardInterrupt
+
+    if numba.get_num_threads() < 2:
+        pytest.skip("one thread: nothing to stop")
+    with pytest.raises(KeyboardInterrupt):
+        frustum.march(
+            kernel.surface, compile_pruned(expr), kernel.parameter_array({}), origins, directions,
+            scene.bounds, scene.march_settings(), progress,
+        )  # fmt: skip
+    assert calls == calls[:1]
+    tiles = (128 // frustum.TOP) ** 2
+    assert sum(marched) < tiles / 2, f"{sum(marched)} of {tiles} tiles marched after Ctrl-C"
+    assert not [t for t in threading.enumerate() if t.name.startswith("fsurf-march")]
