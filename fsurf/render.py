@@ -620,10 +620,11 @@ def kernel_source(scene: Scene) -> str:
 
 
 def kernels_compiled() -> int:
-    """How many kernels this process compiled (not loaded from any cache): what the REPL reports."""
-    from fsurf.kernels import surface
+    """How many kernels this process compiled (not loaded from any cache): what the REPL reports.
 
-    return surface.compile_count
+    0 before the kernel generator is imported (renders from plans need it not, nor its sympy)."""
+    surface = sys.modules.get("fsurf.kernels.surface")
+    return 0 if surface is None else surface.compile_count
 
 
 def trace_ray(result: Render, x: int, y: int):

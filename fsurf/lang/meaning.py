@@ -143,6 +143,28 @@ def normal_form(tree) -> str:
     return "".join(parts)
 
 
+def fourier_files(text: str, source: str = "<input>") -> list[tuple[str, int, int]]:
+    """The data files a text's fourier() terms name, as written, with their line and column; nothing is read.
+
+    `parse` opens each file as it reaches it; a caller that must vet the names
+    first (fsurf view serves one folder only) asks here, without sympy. Syntax
+    errors raise as `parse` raises them.
+    """
+    try:
+        tree = _parser().parse(text)
+    except UnexpectedInput:
+        from fsurf.lang.parse import parse as full  # it says what is wrong, caret and all
+
+        full(text, source=source)
+        raise  # (the full parser found no error: not expected)
+    files = []
+    for node in tree.iter_subtrees_topdown():
+        if node.data == "fourier":
+            token = next(c for c in node.children if isinstance(c, Token) and c.type in ("STRING", "PATH"))
+            files.append((str(token)[1:-1] if token.type == "STRING" else str(token), token.line, token.column))
+    return files
+
+
 def data_files(tree) -> list | None:
     """Each fourier() term's file as (resolved path, size, modification time), in order; None when one is missing."""
     files = []

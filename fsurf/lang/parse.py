@@ -152,25 +152,6 @@ def _plain_equation(text: str, env: Env) -> Equation | None:
     return equation if size <= MAX_SIZE else None
 
 
-def fourier_files(text: str, source: str = "<input>") -> list[tuple[str, int, int]]:
-    """The data files a text's fourier() terms name, as written, with their line and column; nothing is read.
-
-    `parse` opens each file as it reaches it; a caller that must vet the names
-    first (fsurf view serves one folder only) asks here. Syntax errors raise
-    as `parse` raises them.
-    """
-    try:
-        tree = _parser().parse(text)
-    except UnexpectedInput as err:
-        raise _syntax_error(err, text, source) from None
-    files = []
-    for node in tree.iter_subtrees_topdown():
-        if node.data == "fourier":
-            token = next(c for c in node.children if isinstance(c, Token) and c.type in ("STRING", "PATH"))
-            files.append((str(token)[1:-1] if token.type == "STRING" else str(token), token.line, token.column))
-    return files
-
-
 # ---- the parser ------------------------------------------------------------
 
 MAX_NESTING = 100  # calls, powers, signs and brackets inside one another: deeper is refused, in one sentence

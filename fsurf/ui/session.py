@@ -30,7 +30,7 @@ import numpy as np
 
 from fsurf.app.script import play
 from fsurf.errors import FsurfError
-from fsurf.lang.parse import parse
+from fsurf.lang.meaning import parse
 from fsurf.lang.statements import Animate, Definition, Env, Equation, Setting
 from fsurf.lang.words import METHODS
 from fsurf.scene import Scene

@@ -64,7 +64,7 @@ from pathlib import Path
 from fsurf.camera import Orbit, rays
 from fsurf.errors import FsurfError
 from fsurf.lang import words
-from fsurf.lang.parse import fourier_files, parse
+from fsurf.lang.meaning import fourier_files, parse
 from fsurf.scene import Scene
 
 HOST = "127.0.0.1"  # loopback only: the page renders whatever script it is sent

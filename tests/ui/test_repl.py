@@ -487,3 +487,35 @@ def test_animate_completion_and_highlighting():
     kinds = [(str(t), v) for t, v in FsurfLexer().get_tokens("animate a from 0 to 1 ease out, frames 3") if v.strip()]
     assert ("Token.Keyword", "animate") in kinds and ("Token.Keyword", "from") in kinds
     assert ("Token.Keyword", "out") in kinds and ("Token.Keyword", "frames") in kinds
+
+
+CACHED_REPL = """
+import io
+import sys
+from pathlib import Path
+
+from prompt_toolkit.input import create_pipe_input
+from prompt_toolkit.output import DummyOutput
+
+from fsurf.ui import repl
+from fsurf.ui.session import Session
+from fsurf.ui.terminal import Screen
+
+image = Path(sys.argv[1]) / "a.png"
+s = Session(Screen(io.StringIO(), images="off"))
+with create_pipe_input() as keyboard:
+    keyboard.send_text(f"a := 0.1\\rsin(x) sin(y) sin(z) = -a; size 48x48\\r:save {image}\\r\\x04")
+    assert repl.loop(s, repl.prompt_session(s, input=keyboard, output=DummyOutput())) == 0
+print("sympy" in sys.modules, s.last.stats["plan"], image.exists())
+"""
+
+
+def test_the_repl_renders_a_cached_equation_without_sympy(tmp_path):
+    """Typed into the REPL (through prompt_toolkit's pipe input), an equation rendered before in another
+    process comes from its render plan: the REPL's second process saves the image and never imports sympy."""
+    run = [sys.executable, "-c", CACHED_REPL, str(tmp_path)]
+    first = subprocess.run(run, check=True, capture_output=True, text=True)
+    assert first.stdout.split()[-1] == "True", first.stdout + first.stderr
+    (tmp_path / "a.png").unlink()
+    again = subprocess.run(run, check=True, capture_output=True, text=True)
+    assert again.stdout.split() == ["False", "used", "True"], again.stdout + again.stderr

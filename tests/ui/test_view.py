@@ -23,7 +23,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from fsurf.camera import Orbit, Pinhole
 from fsurf.errors import FsurfError
-from fsurf.lang.parse import fourier_files
+from fsurf.lang.meaning import fourier_files
 from fsurf.render import render_scene
 from fsurf.scene import scene_from_text
 from fsurf.ui import view as viewer
