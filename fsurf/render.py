@@ -453,14 +453,18 @@ def _described(kernel) -> str:
 
 def _plan_key(scene: Scene) -> str | None:
     """The name of the scene's render plan (fsurf.kernels.plan): its equation's meaning (fsurf.lang.meaning),
-    the method and the switches; None where there is none (an equation not read through the meaning cache,
-    one with fourier() terms, `view fit`, which needs F)."""
+    the method and the switches, and for fourier() terms the bounds (a term with no box of its own spans
+    them); None where there is none (an equation not read through the meaning cache, `view fit`, which
+    needs F)."""
     meaning = getattr(scene.equation, "meaning", None)
     if meaning is None or scene.fit:
         return None
     from fsurf.kernels.plan import plan_key
+    from fsurf.lang.meaning import DATA_MEANING
     from fsurf.lang.words import SWITCH_KEYS
 
+    if meaning.startswith(DATA_MEANING):
+        meaning = f"{meaning} in {json.dumps(scene.bounds, default=float)}"
     return plan_key(meaning, scene.method, {name: scene.switch(name) for name in SWITCH_KEYS})
 
 
@@ -526,7 +530,9 @@ def _write_plan(key: str, scene: Scene, expr, kernel, marcher) -> str:
         return "none: this marcher depends on what the machine has compiled (the pre-pass, packets)"
     facts = plans.kernel_facts(kernel)
     if facts is None:
-        return "none: the kernel reads data (fourier terms, a table of monomials)"
+        return "none: the kernel reads a table of monomials"
+    if kernel.fourier and marcher.interval is None:
+        return "none: fourier() terms are planned for the certified marcher only"
     chosen = {
         "reason": marcher.reason,
         "entries": [[entry.function.__module__, entry.name] for entry in marcher.entries],

@@ -147,3 +147,61 @@ def test_a_cached_render_never_imports_sympy(tmp_path):
     subprocess.run(run, check=True, capture_output=True, env=env)
     done = subprocess.run(run, check=True, capture_output=True, text=True, env=env)
     assert done.stdout.split("\n")[-2] == "False used", done.stdout + done.stderr
+
+
+def _sample(folder, function: str, name: str = "bl.npz") -> None:
+    """A band-limited field sampled periodically on [-π, π]³ (its series is exact), written by `fsurf sample`."""
+    from fsurf.ui.cli import main
+
+    grid = ["--grid", "16", "--bounds=-pi:pi", "--periodic", "-o", str(folder / name)]
+    assert main(["sample", function, *grid]) == 0
+
+
+def test_fourier_terms_are_planned_with_their_data_and_the_bounds(fresh, monkeypatch):
+    """A fourier() render's plan keeps its terms' specs and prepares them again from their files, so it is
+    used while the files and the bounds (which a term with no box spans) are as they were, and the image is
+    the one F itself gives; a changed file, or other bounds, gets a plan of its own."""
+    monkeypatch.chdir(fresh)
+    _sample(fresh, "cos(x) + cos(y) + cos(z)")
+    text, view = 'fourier("bl.npz") = 0.5', dict(width=32, height=32, bounds=(-3, 3))
+
+    def full(text, **view):  # parsed in full, outside the meaning cache: no plan
+        return fsurf.render(Scene().apply(parse(text)[0][0]), **view)
+
+    first, again = fsurf.render(text, **view), fsurf.render(text, **view)
+    assert (first.stats["plan"], again.stats["plan"]) == ("written", "used")
+    assert first.stats["method"] == "certified" and again.kernel.fourier and again.hit.mean() > 0.2
+    assert np.array_equal(first.depth, again.depth, equal_nan=True)
+    assert np.array_equal(again.depth, full(text, **view).depth, equal_nan=True)
+
+    wider = dict(view, bounds=(-3.5, 3.5))
+    assert fsurf.render(text, **wider).stats["plan"] == "written"
+    assert np.array_equal(fsurf.render(text, **wider).depth, full(text, **wider).depth, equal_nan=True)
+
+    stamp = os.stat(fresh / "bl.npz").st_mtime_ns
+    _sample(fresh, "cos(x) + cos(y) + 0.5 cos(2z)")
+    os.utime(fresh / "bl.npz", ns=(stamp + 10**9, stamp + 10**9))  # a later file, whatever the clock's step
+    changed = fsurf.render(text, **view)
+    assert changed.stats["plan"] == "written"
+    assert not np.array_equal(changed.depth, first.depth, equal_nan=True)
+    assert np.array_equal(changed.depth, full(text, **view).depth, equal_nan=True)
+
+
+CACHED_FOURIER = """
+import sys
+
+import fsurf
+
+r = fsurf.render('fourier("bl.npz") + 0.2 sin(x) = 0.5', width=48, height=48, bounds=(-3, 3))
+print("sympy" in sys.modules, r.stats["plan"], r.hit.mean())
+"""
+
+
+def test_a_cached_fourier_render_never_imports_sympy(tmp_path):
+    """A fourier() term and an elementary one: the second process renders from the plan without sympy."""
+    _sample(tmp_path, "cos(x) + cos(y) + cos(z)")
+    run = [sys.executable, "-c", CACHED_FOURIER]
+    first = subprocess.run(run, check=True, capture_output=True, text=True, cwd=tmp_path)
+    again = subprocess.run(run, check=True, capture_output=True, text=True, cwd=tmp_path)
+    assert first.stdout.split()[:2] == ["True", "written"], first.stdout + first.stderr
+    assert again.stdout.split() == ["False", "used", first.stdout.split()[2]], again.stdout + again.stderr

@@ -24,7 +24,7 @@ import numpy as np
 
 from fsurf.atomic import atomic_path, check_writable
 from fsurf.errors import FsurfError
-from fsurf.fourier.spec import Box
+from fsurf.fourier.options import Box
 from fsurf.memory import free_memory, gib
 
 

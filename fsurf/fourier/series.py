@@ -61,7 +61,7 @@ from fsurf.fourier.evaluate import (
     SPLINE,
 )
 from fsurf.fourier.files import Data, load
-from fsurf.fourier.spec import Box, FourierSpec
+from fsurf.fourier.options import Box, FourierSpec
 from fsurf.memory import free_memory, gib
 
 DIRECT_MAX_TERMS = 9**3  # series this small are summed exactly by default

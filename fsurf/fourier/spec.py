@@ -1,4 +1,4 @@
-"""fourier(...) as written → a FourierSpec, and the sympy functions that stand for the term in F.
+"""fourier(...) as written → the sympy functions that stand for the term in F (its FourierSpec: fsurf.fourier.options).
 
 `Fourier(tag, u, v, w)` is a sympy function whose derivatives are
 `FourierGradient`, so a fourier term combines with any expression and sympy's
@@ -15,59 +15,8 @@ from dataclasses import dataclass, replace
 
 import sympy
 
+from fsurf.fourier.options import DAMPINGS, EVALS, OPTIONS, SELECTS, Box, FourierSpec  # noqa: F401 (theirs too)
 from fsurf.symbols import COORDINATES
-
-OPTIONS = ("box", "periodic", "terms", "select", "eval", "upsample", "damping")
-SELECTS = ("largest", "lowest")
-EVALS = ("spline", "direct")
-DAMPINGS = ("none", "lanczos")
-
-Box = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
-
-
-# ---- what a fourier(...) term asks for -----------------------------------------------
-
-
-@dataclass(frozen=True)
-class FourierSpec:
-    """One `fourier(...)` as written: the file and its options (None: not given).
-
-    `file` is the absolute path (relative paths resolve against the current
-    directory when parsed). `default_box` is the scene's bounds, filled in at
-    render time; it is used when neither `box=` nor the file gives a box.
-    """
-
-    path: str
-    file: str
-    box: Box | None = None
-    periodic: bool | None = None
-    terms: int | None = None
-    select: str | None = None
-    eval_mode: str | None = None
-    upsample: int | None = None
-    damping: str | None = None
-    default_box: Box | None = None
-
-    def text(self) -> str:
-        """The term as the language writes it (options that were given only)."""
-        quote = "'" if '"' in self.path else '"'
-        parts = [f"{quote}{self.path}{quote}"]
-        if self.box is not None:
-            ranges = [f"{lo:g}:{hi:g}" for lo, hi in self.box]
-            parts.append("box=" + (ranges[0] if len(set(ranges)) == 1 else "(" + ", ".join(ranges) + ")"))
-        if self.periodic is not None:
-            parts.append(f"periodic={'true' if self.periodic else 'false'}")
-        for key, value in (
-            ("terms", self.terms),
-            ("select", self.select),
-            ("eval", self.eval_mode),
-            ("upsample", self.upsample),
-            ("damping", self.damping),
-        ):
-            if value is not None:
-                parts.append(f"{key}={value}")
-        return f"fourier({', '.join(parts)})"
-
 
 # Specs are interned: a sympy expression names one by an integer tag.
 _specs: list[FourierSpec] = []
@@ -196,11 +145,19 @@ def gradient_bound(expr: sympy.Expr, terms: dict) -> float | None:
 
     `terms` maps each FourierSpec to its prepared fsurf.fourier.series.FourierTerm.
     """
+    specs = list(terms)
+    parts = gradient_terms(expr, specs)
+    return None if parts is None else sum(c * terms[specs[i]].gradient_bound for i, c in parts)
+
+
+def gradient_terms(expr: sympy.Expr, specs: list) -> list[tuple[int, float]] | None:
+    """F's gradient bound as [(index into `specs`, |coefficient|)], summed over F's terms times their bounds,
+    when F is a constant plus numbers times fourier terms at (x, y, z); else None."""
     _, rest = expr.as_independent(*COORDINATES, as_Add=True)
-    total = 0.0
+    parts = []
     for part in sympy.Add.make_args(rest):
         coeff, node = part.as_coeff_Mul()
-        if not (isinstance(node, Fourier) and tuple(node.args[1:]) == COORDINATES and node.spec in terms):
+        if not (isinstance(node, Fourier) and tuple(node.args[1:]) == COORDINATES and node.spec in specs):
             return None
-        total += abs(float(coeff)) * terms[node.spec].gradient_bound
-    return total
+        parts.append((specs.index(node.spec), abs(float(coeff))))
+    return parts

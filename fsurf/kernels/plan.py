@@ -30,6 +30,7 @@ from fsurf.errors import FsurfError
 from fsurf.jitcache import cache_file
 from fsurf.jitcache import sources_digest as compiled_sources_digest
 from fsurf.kernels import cache
+from fsurf.kernels.signatures import runtime_array
 from fsurf.version import __version__
 
 FORMAT = 1
@@ -81,8 +82,9 @@ def write(key: str, plan: dict) -> None:
 class PlannedKernel:
     """A point kernel loaded by its plan: what fsurf.kernels.surface.Kernel holds, F itself built only when read.
 
-    Plans are written only for kernels with no fourier data and no table of
-    monomials, so `p` is the parameters alone.
+    Plans are written for kernels with fourier() terms too (their specs are
+    kept, and prepared again from their files, which the plan's name holds),
+    not for those with a table of monomials.
     """
 
     surface: object  # numba dispatcher with SURFACE_SIGNATURE
@@ -108,22 +110,31 @@ class PlannedKernel:
         return self.source_of()
 
     def parameter_array(self, values: dict[str, float]) -> np.ndarray:
-        missing = [name for name in self.parameters if name not in values]
-        if missing:
-            raise FsurfError(f"parameter '{missing[0]}' has no value")
-        return np.array([float(values[n]) for n in self.parameters] or [0.0], dtype=np.float64)
+        return runtime_array(self.parameters, values, [term.block for term in self.fourier])
 
 
 def kernel_facts(kernel) -> dict | None:
-    """What a plan keeps of a point kernel (fsurf.kernels.surface.Kernel); None for one a plan cannot hold."""
-    if kernel.fourier or kernel.tables or kernel.gradient_bound is not None:
+    """What a plan keeps of a point kernel (fsurf.kernels.surface.Kernel); None for one a plan cannot hold.
+
+    Of fourier() terms, their specs in `p`'s order and how F's gradient bound
+    follows from theirs (fsurf.fourier.spec.gradient_terms).
+    """
+    if kernel.tables:
         return None
-    return {
+    facts = {
         "digest": cache.digest(kernel.source),
         "parameters": list(kernel.parameters),
         "operations": int(kernel.operations),
         "described": str(kernel.expr),
     }
+    if kernel.fourier:
+        from fsurf.fourier import options
+        from fsurf.fourier.spec import gradient_terms
+
+        specs = [term.spec for term in kernel.fourier]
+        facts["fourier"] = [options.facts(spec) for spec in specs]
+        facts["gradient"] = gradient_terms(kernel.expr, specs)
+    return facts
 
 
 def load_kernel(facts: dict, expr_of: Callable, source_of: Callable) -> PlannedKernel | None:
@@ -132,6 +143,14 @@ def load_kernel(facts: dict, expr_of: Callable, source_of: Callable) -> PlannedK
     module = cache.load_recorded("k", facts["digest"])
     if module is None:
         return None
+    terms, bound = (), None
+    if facts.get("fourier"):
+        from fsurf.fourier import options
+        from fsurf.fourier.series import prepare
+
+        terms = tuple(prepare(options.from_facts(spec)) for spec in facts["fourier"])
+        if facts["gradient"] is not None:
+            bound = float(sum(float(c) * terms[int(i)].gradient_bound for i, c in facts["gradient"]))
     return PlannedKernel(
         surface=module.surface,
         parameters=tuple(facts["parameters"]),
@@ -142,6 +161,8 @@ def load_kernel(facts: dict, expr_of: Callable, source_of: Callable) -> PlannedK
         described=str(facts["described"]),
         expr_of=expr_of,
         source_of=source_of,
+        fourier=terms,
+        gradient_bound=bound,
     )
 
 

@@ -2,12 +2,17 @@
 
 Every generated kernel of a kind has the same signature, so the compiled
 marchers take it as a first-class function (`types.FunctionType`) and are
-compiled once per machine, not once per equation.
+compiled once per machine, not once per equation. `runtime_array` builds the
+`p` they all read: parameter values, then the offsets of the data blocks
+(fourier() terms, tables of monomials), then the blocks.
 """
 
 from __future__ import annotations
 
+import numpy as np
 from numba import types
+
+from fsurf.errors import FsurfError
 
 # surface(x, y, z, p) -> (F, dF/dx, dF/dy, dF/dz)
 SURFACE_SIGNATURE = "UniTuple(float64, 4)(float64, float64, float64, float64[::1])"
@@ -25,3 +30,15 @@ interval_type = types.FunctionType(types.UniTuple(types.float64, 8)(*([types.flo
 along_type = types.FunctionType(types.float64(*([types.float64] * 6), types.float64[::1], types.float64[::1]))
 packet_signature = types.void(*[types.float64[::1]] * 8)
 packet_type = types.FunctionType(packet_signature)
+
+
+def runtime_array(parameters: tuple[str, ...], values: dict[str, float], blocks: list) -> np.ndarray:
+    """A kernel's `p`: the parameters' values in its order, then each data block's offset, then the blocks."""
+    missing = [name for name in parameters if name not in values]
+    if missing:
+        raise FsurfError(f"parameter '{missing[0]}' has no value")
+    scalars = [float(values[n]) for n in parameters]
+    if not blocks:
+        return np.array(scalars or [0.0], dtype=np.float64)
+    offsets = len(scalars) + len(blocks) + np.cumsum([0] + [len(b) for b in blocks[:-1]])
+    return np.concatenate([np.array(scalars, dtype=np.float64), offsets.astype(np.float64), *blocks])

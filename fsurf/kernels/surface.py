@@ -34,7 +34,7 @@ import sympy
 from fsurf.errors import FsurfError
 from fsurf.fourier import spec as fourier_spec
 from fsurf.kernels.cache import digest, load_generated
-from fsurf.kernels.signatures import SURFACE_SIGNATURE
+from fsurf.kernels.signatures import SURFACE_SIGNATURE, runtime_array
 from fsurf.symbols import COORDINATES, Cbrt
 
 KERNEL_FORMAT = 1
@@ -66,15 +66,7 @@ class Kernel:
 
     def parameter_array(self, values: dict[str, float]) -> np.ndarray:
         """The `p` argument: parameter values in the kernel's order, then each fourier term's offset and data."""
-        missing = [name for name in self.parameters if name not in values]
-        if missing:
-            raise FsurfError(f"parameter '{missing[0]}' has no value")
-        scalars = [float(values[n]) for n in self.parameters]
-        if not self.fourier and not self.tables:
-            return np.array(scalars or [0.0], dtype=np.float64)
-        blocks = [term.block for term in self.fourier] + list(self.tables)
-        offsets = len(scalars) + len(blocks) + np.cumsum([0] + [len(b) for b in blocks[:-1]])
-        return np.concatenate([np.array(scalars, dtype=np.float64), offsets.astype(np.float64), *blocks])
+        return runtime_array(self.parameters, values, [term.block for term in self.fourier] + list(self.tables))
 
 
 # --- the printer -------------------------------------------------------------

@@ -14,7 +14,8 @@ only when something reads it, by parsing the text in full then
 
 Each equation also gets a `meaning`: a key of its tree and of the
 definitions it can see (a parameter by its name alone: its value is read at
-render time), which names its render plan (fsurf.render). A text met for the
+render time) and, for one with fourier() terms, of its data files, which
+names its render plan (fsurf.render). A text met for the
 first time is parsed in full and its record written, atomically; a damaged
 or mismatched record is parsed afresh, never trusted.
 """
@@ -297,7 +298,7 @@ def _replay(record: dict, parsed: _Parsed, key: str):
         line, column = _position(node)
         if kind == "equation":
             start, end = _edge_token(node, 0).start_pos, _edge_token(node, -1).end_pos
-            meaning = None if fact["fourier"] else _hash("equation", *kernel_chain, normal_form(node))
+            meaning = _equation_meaning(node, fact, kernel_chain, parsed)
             statements.append(
                 _LazyEquation.made(parsed, index, text[start:end].strip(), line, column, fact["parameters"], meaning)
             )
@@ -332,6 +333,27 @@ def _replay(record: dict, parsed: _Parsed, key: str):
         return statements, Env(parameters, {}, {}, ranges)
     names = (tuple(facts_env["expressions"]), tuple(facts_env["functions"]))
     return statements, _LazyEnv.made(parsed, parameters, ranges, names, key, _hash("kernel chain", *kernel_chain))
+
+
+DATA_MEANING = "data "  # starts the meaning of an equation that reads data files: its plan depends on the bounds too
+
+
+def _equation_meaning(node, fact: dict, kernel_chain: list, parsed) -> str | None:
+    """The key of an equation's render plan: its tree and the definitions it sees; None where there is none.
+
+    An equation with fourier() terms means its data too: the files this text
+    names, as they are now (path, size, time). Terms it reaches through
+    definitions from before this text (their files not named here) get no key.
+    """
+    if not fact["fourier"]:
+        return _hash("equation", *kernel_chain, normal_form(node))
+    env = parsed.env
+    if isinstance(env, _LazyEnv) or env.expressions or env.functions:
+        return None
+    files = data_files(parsed.tree)
+    if not files:
+        return None
+    return DATA_MEANING + _hash("equation", *kernel_chain, normal_form(node), json.dumps(files))
 
 
 # --- what waits for sympy -----------------------------------------------------------------------
