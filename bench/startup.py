@@ -257,7 +257,7 @@ def run(quick: bool = False, previous=None, log=print, repeats: int | None = Non
         statistics.median(firsts) if firsts else None,
         GOALS["first"],
         None,
-        "compiles the robust marcher and the shader (not the empty-space pre-pass); runs "
+        "compiles the certified marcher, the equation's point and pruned interval kernels and the shader; runs "
         + ", ".join(f"{s:.1f}" for s in firsts)
         + f", {cpu_of(len(firsts))}"
         if firsts
