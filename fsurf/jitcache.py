@@ -23,11 +23,13 @@ itself), and it was a third of a cached render's start-up.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
 import hashlib
 import json
 import os
+import subprocess
 import sys
 import threading
 import time
@@ -153,6 +155,7 @@ class Entry:
         self.name, self.function, self.signature, self.estimate_s = name, function, signature, estimate_s
         self.parallel = parallel
         self._loaded = None
+        self._aside = None  # a child process compiling it (compile_aside), until load waits for it
         self._lock = threading.Lock()
         ENTRIES[name] = self
 
@@ -179,10 +182,52 @@ class Entry:
         """How long compiling it should take here: this machine's last time, else the estimate."""
         return float(_compile_times().get(self.name, self.estimate_s))
 
+    def compile_aside(self) -> bool:
+        """Compile it in a child process while this one does other work, when it is not in the cache; says so.
+
+        numba compiles on one core a process, so a machine's first render can
+        compile the equation's kernels and the shader here while the marcher
+        compiles beside them. `load` waits for the child, then loads what it
+        cached (or compiles here, should the child have failed). True when a
+        child was started.
+        """
+        with self._lock:
+            if self._loaded is not None or self._aside is not None or self.cached():
+                return False
+            if announce is not None:
+                announce(
+                    f"compiling fsurf's {self.name} for this machine, once (≈{self.expected_s():.0f} s, beside the "
+                    "equation's kernels; 'fsurf warmup' does it ahead)"
+                )
+            self._aside = subprocess.Popen(
+                [sys.executable, "-c", _ASIDE, self.function.__module__, self.name],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            _ASIDE_CHILDREN.add(self._aside)
+            return True
+
+    def compiling_aside(self) -> bool:
+        """Whether a child process started by `compile_aside` may still be compiling it."""
+        return self._aside is not None
+
+    def _wait_aside(self) -> None:
+        """Wait for the child compiling it; Ctrl-C (or any error) here stops the child too."""
+        child, self._aside = self._aside, None
+        if child is None:
+            return
+        try:
+            child.wait()
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+            _ASIDE_CHILDREN.discard(child)
+
     def load(self):
         """The compiled dispatcher: loaded from the cache, or compiled now (and timed, for the next estimate)."""
         with self._lock:
             if self._loaded is None:
+                self._wait_aside()
                 cold = not self.cached()
                 start = time.perf_counter()
                 with compiled_modules(), quick_loads():
@@ -194,10 +239,26 @@ class Entry:
             return self._loaded
 
 
+# what a child started by Entry.compile_aside runs: the entry's module registers it, and it is compiled quietly
+_ASIDE = (
+    "import importlib, sys; from fsurf import jitcache; jitcache.announce = None; "
+    "importlib.import_module(sys.argv[1]); jitcache.ENTRIES[sys.argv[2]].load()"
+)
+_ASIDE_CHILDREN: set = set()  # children still compiling; a process that leaves before waiting for them stops them
+
+
+@atexit.register
+def _stop_children() -> None:
+    for child in list(_ASIDE_CHILDREN):
+        if child.poll() is None:
+            child.kill()
+
+
 def prepare(entries) -> None:
-    """Load `entries`; when some must be compiled first and that takes more than a second, say so once."""
+    """Load `entries`; when some must be compiled first and that takes more than a second, say so once
+    (entries compiling in a child already said so)."""
     entries = list(dict.fromkeys(entries))
-    cold = [entry for entry in entries if not entry.cached()]
+    cold = [entry for entry in entries if not entry.compiling_aside() and not entry.cached()]
     seconds = sum(entry.expected_s() for entry in cold)
     if cold and seconds > ANNOUNCE_S and announce is not None:
         names = ", ".join(entry.name for entry in cold)

@@ -1,9 +1,11 @@
 """fsurf.jitcache: entry points tell a cold cache from a warm one, and a first compile says so once."""
 
 import ast
+import os
 from pathlib import Path
 
 import numpy as np
+import pytest
 from numba import prange, types
 
 from fsurf import jitcache
@@ -18,6 +20,10 @@ def _signature():
     return types.void(types.float64[::1], types.float64[::1])
 
 
+# made when this module is imported, so that a child process compiling it aside finds it (jitcache.ENTRIES)
+ASIDE = jitcache.Entry("test doubler aside", _double, _signature, estimate_s=3.0)
+
+
 class Fake:
     def __init__(self, name, cached, seconds):
         self.name, self._cached, self.seconds, self.loaded = name, cached, seconds, False
@@ -30,6 +36,9 @@ class Fake:
 
     def load(self):
         self.loaded = True
+
+    def compiling_aside(self):
+        return False
 
 
 def test_a_first_compile_is_announced_once(monkeypatch):
@@ -60,6 +69,52 @@ def test_an_entry_knows_whether_the_cache_holds_it(tmp_path, monkeypatch):
     assert again.dispatcher.stats.cache_hits and (out == 2 * x).all()
     assert 0 < again.expected_s() < 600  # this machine's own compile time, recorded for the next estimate
     assert any((tmp_path / "numba").rglob("*.nbi"))  # in fsurf's cache folder, not beside the sources
+
+
+def _aside_entry(tmp_path, monkeypatch):
+    """ASIDE as a new process sees it, with an empty cache folder, and a path a child process finds this module on."""
+    monkeypatch.setenv("FSURF_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.setattr(jitcache, "ENTRIES", dict(jitcache.ENTRIES))
+    return jitcache.Entry(ASIDE.name, _double, _signature, estimate_s=3.0)
+
+
+def test_an_entry_compiled_aside_loads_what_the_child_cached(tmp_path, monkeypatch):
+    """A machine's first render compiles its marcher in a child process (Entry.compile_aside) while it compiles the
+    kernels itself: it says so once, and `load` waits for the child and loads its machine code from the cache."""
+    said = []
+    monkeypatch.setattr(jitcache, "announce", said.append)
+    entry = _aside_entry(tmp_path, monkeypatch)
+    assert not entry.cached()
+    assert entry.compile_aside() and entry.compiling_aside()
+    assert not entry.compile_aside()  # one child at a time
+    assert len(said) == 1 and "test doubler aside" in said[0] and "beside the equation's kernels" in said[0]
+    jitcache.prepare([entry])  # (it does not say so again)
+    assert len(said) == 1 and not entry.compiling_aside()
+    x, out = np.arange(5.0), np.empty(5)
+    entry.load()(x, out)
+    assert (out == 2 * x).all()
+    assert sum(entry.dispatcher.stats.cache_hits.values()) == 1  # the child's machine code, not compiled here
+    assert not entry.compile_aside()  # loaded: nothing to do
+
+
+def test_ctrl_c_while_waiting_for_a_compile_aside_stops_the_child(tmp_path, monkeypatch):
+    entry = _aside_entry(tmp_path, monkeypatch)
+    monkeypatch.setattr(jitcache, "announce", None)
+    assert entry.compile_aside()
+    child = entry._aside
+    wait = child.wait
+
+    def interrupted(*args, **kwargs):  # Ctrl-C lands while the child compiles
+        child.wait = wait
+        raise KeyboardInterrupt
+
+    child.wait = interrupted
+    with pytest.raises(KeyboardInterrupt):
+        entry.load()
+    assert child.poll() is not None and child not in jitcache._ASIDE_CHILDREN  # stopped, not left compiling
+    assert not entry.compiling_aside() and not entry.cached()
 
 
 def test_every_module_with_compiled_code_is_in_the_cache_key():

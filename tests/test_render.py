@@ -127,3 +127,28 @@ def test_a_render_shows_itself_in_a_notebook(tmp_path):
     (tmp_path / "shown.png").write_bytes(png)
     r.save(tmp_path / "saved.png")
     np.testing.assert_array_equal(image.read(tmp_path / "shown.png").pixels, image.read(tmp_path / "saved.png").pixels)
+
+
+def test_a_machines_first_render_compiles_the_certified_marcher_aside(monkeypatch):
+    """With the shader not compiled yet (a machine's first render), a certified render starts the marcher's
+    compile in a process of its own (fsurf.jitcache.Entry.compile_aside) before compiling the kernels; a robust
+    render, or a certified one on a machine that has compiled before, does not."""
+    from fsurf import jitcache, shade
+    from fsurf.lang.parse import parse
+    from fsurf.march import frustum
+    from fsurf.scene import Scene
+
+    asked = []
+    monkeypatch.setattr(jitcache, "announce", None)
+    monkeypatch.setattr(frustum.ENTRY, "compile_aside", lambda: asked.append("aside") or False)
+
+    def render(method: str) -> None:
+        scene = Scene().apply(parse("sin(x) sin(y) sin(z) = -0.1")[0][0])  # parsed outside the meaning cache: no plan
+        fsurf.render(scene, width=16, height=16, method=method)
+
+    render("certified")
+    assert asked == []  # the shader is compiled here: not a first render
+    monkeypatch.setattr(shade.ENTRY, "cached", lambda: False)
+    render("robust")
+    render("certified")
+    assert asked == ["aside"]
