@@ -631,7 +631,7 @@ def kernel_source(scene: Scene) -> str:
 def kernels_compiled() -> int:
     """How many kernels this process compiled (not loaded from any cache): what the REPL reports.
 
-    0 before the kernel generator is imported (renders from plans need it not, nor its sympy)."""
+    0 while the kernel generator is not imported: a render from its plan needs neither it nor sympy."""
     surface = sys.modules.get("fsurf.kernels.surface")
     return 0 if surface is None else surface.compile_count
 

@@ -526,10 +526,10 @@ def _on_threads(chunks: list, march_chunk: Callable, threads: int, progress: Cal
         while done < len(chunks):
             try:
                 message = finished.get(timeout=0.1)
-            except queue.Empty:
-                if not any(worker.is_alive() for worker in workers):
-                    raise RuntimeError("fsurf's marcher threads ended before the march") from None
-                continue
+            except queue.Empty:  # (a thread may have said it finished just after the wait gave up)
+                if any(worker.is_alive() for worker in workers) or not finished.empty():
+                    continue
+                raise RuntimeError("fsurf's marcher threads ended before the march") from None
             if message is not None:
                 raise message
             done += 1
@@ -565,8 +565,9 @@ def march(
     `set skip_empty=0`), and its answer is the same whoever asks. Tiles go to
     the compiled marcher CHUNK_TILES at a time, so Ctrl-C (KeyboardInterrupt)
     stops a render between calls and `progress` hears the fraction done.
-    The calls run on numba's number of threads (`set threads`), each thread
-    taking the next chunk when it is done with one (`_on_threads`).
+    The calls run on numba's number of threads (numba.set_num_threads,
+    NUMBA_NUM_THREADS), each thread taking the next chunk when it is done
+    with one (`_on_threads`).
 
     The Hits carry `proof` (PROVEN, DECIDED or UNPROVEN per ray),
     `interval_evals` (own ones plus shares of the shared cells'),

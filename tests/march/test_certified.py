@@ -91,6 +91,8 @@ def test_threads_share_the_tiles_and_give_the_same_answers_as_one():
 
     text = "max(sqrt(x^2 + y^2 + z^2) - 0.8, abs(sin(20x) cos(20y) + sin(20y) cos(20z) + sin(20z) cos(20x)) - 0.3) = 0"
     view = dict(width=80, height=64, bounds=(-1, 1), eye=(0, 0, 3.2), fov=36)
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread here")
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
