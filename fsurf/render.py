@@ -420,10 +420,11 @@ def _compiled(scene: Scene):
 
     from fsurf.fourier.spec import resolve_boxes
     from fsurf.kernels.surface import compile_surface
-    from fsurf.march import frustum
     from fsurf.march.marcher import choose
 
     if scene.method == "certified" and not shade.ENTRY.cached():  # a machine's first render: the marcher compiles
+        from fsurf.march import frustum
+
         frustum.ENTRY.compile_aside()  # in a process of its own while this one compiles the kernels and the shader
     given = scene
     equation = scene.equation

@@ -75,10 +75,11 @@ def parse(text: str, env: Env | None = None, source: str = "<input>"):
         tree = _parser().parse(text)
     except UnexpectedInput:
         return _full(text, env, source)  # the parser says what is wrong
-    key = None if start is None else text_key(tree, start)
+    files = data_files(tree)
+    key = None if start is None else text_key(tree, start, files)
     if key is None:  # definitions with no key (built elsewhere), or a data file that is not there
         return _full(text, env, source, tree)
-    parsed = _Parsed(text, env, source, tree)
+    parsed = _Parsed(text, env, source, tree, files)
     record = _read(key)
     if record is not None:
         try:
@@ -182,9 +183,9 @@ def data_files(tree) -> list | None:
     return files
 
 
-def text_key(tree, start: str) -> str | None:
-    """The key of a text's record: its tree, the definitions it starts from (`start`, env_key), its data files."""
-    files = data_files(tree)
+def text_key(tree, start: str, files: list | None) -> str | None:
+    """The key of a text's record: its tree, the definitions it starts from (`start`, env_key), its data files
+    (`data_files` of the tree; None, for a file that is not there: no key)."""
     if files is None:
         return None
     return _hash("text", sources_digest(), start, normal_form(tree), json.dumps(files))
@@ -350,10 +351,9 @@ def _equation_meaning(node, fact: dict, kernel_chain: list, parsed) -> str | Non
     env = parsed.env
     if isinstance(env, _LazyEnv) or env.expressions or env.functions:
         return None
-    files = data_files(parsed.tree)
-    if not files:
+    if not parsed.files:
         return None
-    return DATA_MEANING + _hash("equation", *kernel_chain, normal_form(node), json.dumps(files))
+    return DATA_MEANING + _hash("equation", *kernel_chain, normal_form(node), json.dumps(parsed.files))
 
 
 # --- what waits for sympy -----------------------------------------------------------------------
@@ -367,8 +367,9 @@ class _Parsed:
     in its own folder, then goes back).
     """
 
-    def __init__(self, text: str, env: Env, source: str, tree):
+    def __init__(self, text: str, env: Env, source: str, tree, files: list):
         self.text, self.env, self.source, self.tree = text, env, source, tree
+        self.files = files  # its data files as the record's key saw them (data_files)
         self.folder = os.getcwd()
         self._result = None
 

@@ -42,7 +42,8 @@ def records(folder):
 
 
 def key_of(text: str, env: Env | None = None) -> str:
-    return meaning.text_key(_parser().parse(text), meaning.env_key(env or Env()))
+    tree = _parser().parse(text)
+    return meaning.text_key(tree, meaning.env_key(env or Env()), meaning.data_files(tree))
 
 
 def test_statements_and_env_equal_the_parsers_written_and_read_back(fresh):
