@@ -54,7 +54,7 @@ from fsurf.kernels.pruned import slope_type, value_type
 from fsurf.kernels.signatures import surface_type
 from fsurf.march import proven
 from fsurf.march.proven import HIT, STACK, TOUCH, UNPROVEN_EMPTY, UNPROVEN_HIT, monotone, near_zero
-from fsurf.march.rays import Hits, MarchSettings, at, box_array, clip, copy_row, finite, refine
+from fsurf.march.rays import Hits, MarchSettings, at, borrowing, box_array, clip, copy_row, finite, refine
 
 TOP = 16  # rays per side of a top tile
 MONO_RAYS = 64  # cells of at most this many rays are bounded with ∇F·d too (the slope kernel)
@@ -122,7 +122,7 @@ def _quadtree(rows, cols, o, d):
     return rect[:count], kids[:count], bounds
 
 
-@_jit
+@borrowing
 def _cell_box(bounds, k, ta, tb, box, lo, hi):
     """The box of node k's rays' points for t in [ta, tb] (t ≥ 0), widened and cut to the scene's box,
     into lo and hi; False when it lies outside the scene's box."""
@@ -298,7 +298,7 @@ def _tile(surface, value, slope, o, d, rows, box, p, tol, reach, nchoices, share
         work[r, CULLED] = min(1.0, work[r, CULLED] / searched) if searched > 0.0 else 0.0
 
 
-@_jit
+@borrowing
 def _finish(r, kind, t, gx, gy, gz, state, out_t, out_g, out_status):
     """Record what one stretch of ray r came to; a hit ends its search."""
     if kind == UNPROVEN_EMPTY or kind == UNPROVEN_HIT:
@@ -311,7 +311,7 @@ def _finish(r, kind, t, gx, gy, gz, state, out_t, out_g, out_status):
         out_g[r, 0], out_g[r, 1], out_g[r, 2] = gx, gy, gz
 
 
-@_jit
+@borrowing
 def _ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, seg_b, seg_c, seg_out, budget, out_t, out_g,
          work, out_status):  # fmt: skip
     """Ray r's own proof on [a, b] (fsurf.march.proven), within what is left of its budget."""
@@ -337,7 +337,7 @@ def _start(surface, o, d, p, r, a, state, work, known):
     return fa, ga
 
 
-@_jit
+@borrowing
 def _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, seg_b, seg_c, seg_out, budget, out_t,
                   out_g, work, out_status):  # fmt: skip
     """Ray r on [a, b], where F is proven monotone along it: a root exactly where the ends' signs differ."""
@@ -367,7 +367,7 @@ def _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, 
          work, out_status)  # fmt: skip
 
 
-@_jit
+@borrowing
 def _lipschitz_ray(surface, slope, o, d, p, r, a, b, tol, steep, sweep, state, choices, seg_a, seg_b, seg_c, seg_out,
                    budget, out_t, out_g, work, out_status):  # fmt: skip
     """Ray r on [a, b], where |dF/dt| ≤ `steep` along it (the cell's bound): point steps that prove emptiness.

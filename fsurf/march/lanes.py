@@ -23,6 +23,8 @@ from numba import njit
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
+from fsurf.march.rays import borrowing
+
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
 
 LANES = 64  # rays stepped together: enough for the vector loop, few enough that a tile's rays stay near one another
@@ -95,7 +97,7 @@ def move(lane, source, k):
         lane[a][k] = lane[a][source]
 
 
-@_jit
+@borrowing
 def sample(packet, p, lane, n):
     """F, ∇F and ∇F·d at o + t d for lanes 0 … n−1, by one call of the packet kernel.
 

@@ -37,7 +37,18 @@ from numba import njit, prange, types
 from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
-from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, clip, copy_row, finite, fixed_arguments
+from fsurf.march.rays import (
+    REFINE_ITERS,
+    Hits,
+    MarchSettings,
+    RayBatch,
+    at,
+    borrowing,
+    clip,
+    copy_row,
+    finite,
+    fixed_arguments,
+)
 from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge, turned_twice
 
 BLOCK = 256  # rays a thread takes at a time: small, so that blocks can be handed out evenly
@@ -296,7 +307,7 @@ def _plain(s, k, fn, gn):
     return not turned_twice(f, g, fn, gn)
 
 
-@_jit
+@borrowing
 def _take(origins, directions, starts, ends, box, max_distance, i, last, lane, state, k, t_out, grad_out, evals_out,
           exhausted):  # fmt: skip
     """Put the next ray from i on (before `last`) whose segment is not empty in lane k; rays that miss the box

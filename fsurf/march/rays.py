@@ -23,6 +23,11 @@ REFINE_ITERS = 100  # safeguarded Newton/bisection iterations on a bracket
 CHUNK_RAYS = 16384  # rays per compiled call: Ctrl-C and progress are checked between calls
 
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
+# Compiled helpers that only borrow the arrays they are handed (they allocate none and return none) are compiled
+# without numba's reference counting: its atomic increments and decrements of every array argument, at each call
+# and each return, took a quarter of the certified march (perf: NRT_incref/NRT_decref) and bounce the counters'
+# cache lines between threads marching side by side. The caller holds the references for the call's length.
+borrowing = functools.partial(njit, nogil=True, error_model="numpy", _nrt=False)
 
 
 @dataclass(frozen=True)
@@ -134,7 +139,7 @@ def at(surface, ox, oy, oz, dx, dy, dz, t, p):
     return f, gx, gy, gz, gx * dx + gy * dy + gz * dz
 
 
-@_jit
+@borrowing
 def clip(ox, oy, oz, dx, dy, dz, box, max_distance):
     """The segment [t0, t1] of the ray inside the box; t0 > t1 when it misses."""
     t0 = 0.0
@@ -157,7 +162,7 @@ def clip(ox, oy, oz, dx, dy, dz, box, max_distance):
     return t0, t1
 
 
-@_jit
+@borrowing
 def refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
     """Root in a sign-change bracket [a, b] by Newton, falling back to bisection."""
     if abs(fa) < abs(fb):

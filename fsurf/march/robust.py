@@ -43,7 +43,7 @@ from numba import njit, prange, types
 
 from fsurf.jitcache import Entry
 from fsurf.kernels.signatures import surface_type
-from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments, refine
+from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, borrowing, clip, finite, fixed_arguments, refine
 
 OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it rather than creep up
 EDGE_ITERS = 64  # bisection iterations to find where F stops being defined
@@ -54,7 +54,7 @@ RAN_OUT = math.nan  # a ray's t when max_steps ran out before its segment's end:
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
 
 
-@_jit
+@borrowing
 def _edge(surface, ox, oy, oz, dx, dy, dz, p, good, bad, tol):
     """The point nearest `bad` (F undefined) on the `good` (F defined) side of a domain edge."""
     evals = 0
@@ -74,7 +74,7 @@ def _edge(surface, ox, oy, oz, dx, dy, dz, p, good, bad, tol):
 _DIP_NOTHING, _DIP_CROSSES, _DIP_TOUCHES = 0, 1, 2
 
 
-@_jit
+@borrowing
 def _dip(surface, ox, oy, oz, dx, dy, dz, p, ta, fa, tb, fb, tol):
     """Look inside a dip of |F| between two samples of the same sign.
 
@@ -125,7 +125,7 @@ def turned_twice(f, g, fb, gb):
     return f * g > 0.0 and fb * gb > 0.0 and abs(fb) < abs(f)
 
 
-@_jit
+@borrowing
 def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol, max_steps):
     t = t0
     f, gx, gy, gz, g = at(surface, ox, oy, oz, dx, dy, dz, t, p)
@@ -210,7 +210,7 @@ def _robust(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, tol,
     return (RAN_OUT if t < t1 else math.inf), math.nan, math.nan, math.nan, evals
 
 
-@_jit
+@borrowing
 def _monotone(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, max_steps):
     t = t0
     f, gx, gy, gz, g = at(surface, ox, oy, oz, dx, dy, dz, t, p)
@@ -230,7 +230,7 @@ def _monotone(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, min_step, max_step, ma
     return (RAN_OUT if t <= t1 else math.inf), math.nan, math.nan, math.nan, evals
 
 
-@_jit
+@borrowing
 def _newton(surface, ox, oy, oz, dx, dy, dz, p, t0, t1, tol, max_steps):
     t = t0
     evals = 0
