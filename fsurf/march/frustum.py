@@ -76,17 +76,16 @@ WIDEN = 4.0 * 2.0**-52  # relative widening of a cell's box: covers the rounding
 # --- the tile's quadtree: which rays each node holds and their bounds ----------------------------
 
 
-@_jit
-def _quadtree(rows, cols, o, d):
-    """Nodes over a rows × cols block of rays: rectangles halved until one ray each.
+@borrowing
+def _quadtree(rows, cols, o, d, rect, kids, bounds):
+    """Nodes over a rows × cols block of rays: rectangles halved until one ray each, parents before children.
 
-    Returns (rect (N, 4): i0, i1, j0, j1; first child and count (N, 2); bounds (N, 12): the
-    nodes' origins' and directions' lows and highs per axis), parents before children.
+    Fills rect (i0, i1, j0, j1 per node), kids (first child and count) and
+    bounds (the nodes' origins' and directions' lows and highs per axis:
+    12 columns), each with at least 2 rows·cols + 8 rows; returns the count.
     """
-    cap = 2 * rows * cols + 8
-    rect = np.empty((cap, 4), dtype=np.int64)
-    kids = np.zeros((cap, 2), dtype=np.int64)
     rect[0, 0], rect[0, 1], rect[0, 2], rect[0, 3] = 0, rows, 0, cols
+    kids[0, 0], kids[0, 1] = 0, 0
     count = 1
     k = 0
     while k < count:
@@ -99,10 +98,10 @@ def _quadtree(rows, cols, o, d):
                 for b0, b1 in ((j0, jm), (jm, j1)):
                     if a0 < a1 and b0 < b1:
                         rect[count, 0], rect[count, 1], rect[count, 2], rect[count, 3] = a0, a1, b0, b1
+                        kids[count, 0], kids[count, 1] = 0, 0
                         count += 1
             kids[k, 1] = count - kids[k, 0]
         k += 1
-    bounds = np.empty((count, 12))
     for k in range(count - 1, -1, -1):
         if kids[k, 1] == 0:
             r = rect[k, 0] * cols + rect[k, 2]
@@ -119,7 +118,7 @@ def _quadtree(rows, cols, o, d):
                     bounds[k, 3 + c] = max(bounds[k, 3 + c], bounds[q, 3 + c])
                     bounds[k, 6 + c] = min(bounds[k, 6 + c], bounds[q, 6 + c])
                     bounds[k, 9 + c] = max(bounds[k, 9 + c], bounds[q, 9 + c])
-    return rect[:count], kids[:count], bounds
+    return count
 
 
 @borrowing
@@ -156,13 +155,37 @@ LEVELS = (64, 16, 4, 1, 0)  # a cell of more rays than LEVELS[i] (and at most LE
 
 
 @_jit
-def _tile(surface, value, slope, o, d, rows, box, p, tol, reach, nchoices, share, budget, shape, out_t, out_g, work,
-          out_status, cells):  # fmt: skip
-    """All rays of one tile (o, d: (n, 3), `rows` rows of them one after another) into the out arrays (n, ...)."""
-    n = o.shape[0]
+def _scratch(rays, nchoices):
+    """A tile's working arrays, made once per compiled call for tiles of up to `rays` rays and reused by each:
+    `_tile` then allocates nothing, and is compiled without reference counting (fsurf.march.rays.borrowing)."""
+    nodes = 2 * rays + 8
+    return (
+        np.empty((rays, 7)),  # the per-ray state (T0 … DONE)
+        np.empty((nodes, 4), dtype=np.int64),  # the quadtree: rect, kids, bounds
+        np.empty((nodes, 2), dtype=np.int64),
+        np.empty((nodes, 12)),
+        np.empty(CELL_STACK, dtype=np.int64),  # the cell stack: node, depth range, choices
+        np.empty(CELL_STACK),
+        np.empty(CELL_STACK),
+        np.zeros((CELL_STACK, nchoices), dtype=np.int8),
+        np.zeros(nchoices, dtype=np.int8),  # the choices a cell's kernel proves
+        np.empty(STACK),  # the per-ray solver's (fsurf.march.proven.solve)
+        np.empty(STACK),
+        np.zeros((STACK, nchoices), dtype=np.int8),
+        np.zeros(nchoices, dtype=np.int8),
+        np.empty(3),  # a cell's box
+        np.empty(3),
+    )
+
+
+@borrowing
+def _tile(surface, value, slope, o, d, n, rows, box, p, tol, reach, nchoices, share, budget, shape, out_t, out_g, work,
+          out_status, cells, scratch):  # fmt: skip
+    """The first n rays of o, d (n, 3: one tile, `rows` rows of them one after another) into the out arrays.
+    `scratch` is `_scratch`'s."""
     cols = n // rows
     mono_rays, leaf_rays, aspect, sweep = shape[0], shape[1], shape[2], int(shape[3])
-    state = np.empty((n, 7))
+    state, rect, kids, bounds, cell_k, cell_a, cell_b, cell_c, out_c, seg_a, seg_b, seg_c, seg_out, lo, hi = scratch
     lo_all, hi_all = math.inf, -math.inf
     for r in range(n):
         t0, t1 = clip(o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], box, reach)
@@ -175,23 +198,13 @@ def _tile(surface, value, slope, o, d, rows, box, p, tol, reach, nchoices, share
             lo_all, hi_all = min(lo_all, t0), max(hi_all, t1)
     if not lo_all <= hi_all:
         return
-    rect, kids, bounds = _quadtree(rows, cols, o, d)
+    _quadtree(rows, cols, o, d, rect, kids, bounds)
     pixel = 0.0  # the angle between neighbouring rays: how wide a one-ray cell is, per unit of distance
     for c in range(3):
         pixel = max(pixel, (bounds[0, 9 + c] - bounds[0, 6 + c]) / max(1, max(rows, cols) - 1))
-    # -- scratch: the cell stack, and the per-ray solver's
-    cell_k = np.empty(CELL_STACK, dtype=np.int64)
-    cell_a = np.empty(CELL_STACK)
-    cell_b = np.empty(CELL_STACK)
-    cell_c = np.zeros((CELL_STACK, nchoices), dtype=np.int8)
-    out_c = np.zeros(nchoices, dtype=np.int8)
-    seg_a = np.empty(STACK)
-    seg_b = np.empty(STACK)
-    seg_c = np.zeros((STACK, nchoices), dtype=np.int8)
-    seg_out = np.zeros(nchoices, dtype=np.int8)
-    lo = np.empty(3)
-    hi = np.empty(3)
     cell_k[0], cell_a[0], cell_b[0] = 0, lo_all, hi_all
+    for c in range(nchoices):
+        cell_c[0, c] = 0  # the whole tile: no choice proven yet
     top = 1
     while top > 0:
         top -= 1
@@ -437,20 +450,21 @@ def _march_tiles(surface, value, slope, origins, directions, tiles, tile_rows, t
     h, w = origins.shape[0], origins.shape[1]
     per_row = (w + tile_cols - 1) // tile_cols
     tol, reach = settings[2], settings[4]
+    most = tile_rows * tile_cols
+    o, d, t, g = np.empty((most, 3)), np.empty((most, 3)), np.empty(most), np.empty((most, 3))
+    work, status, scratch = np.empty((most, 4)), np.empty(most, dtype=np.int8), _scratch(most, nchoices)
     for q in range(tiles.shape[0]):
         tile = tiles[q]
         i0, j0 = (tile // per_row) * tile_rows, (tile % per_row) * tile_cols
         i1, j1 = min(h, i0 + tile_rows), min(w, j0 + tile_cols)
         rows, n = i1 - i0, (i1 - i0) * (j1 - j0)
-        o, d = np.empty((n, 3)), np.empty((n, 3))
         for i in range(i0, i1):
             for j in range(j0, j1):
                 r = (i - i0) * (j1 - j0) + (j - j0)
                 for c in range(3):
                     o[r, c], d[r, c] = origins[i, j, c], directions[i, j, c]
-        t, g, work, status = np.empty(n), np.empty((n, 3)), np.empty((n, 4)), np.empty(n, dtype=np.int8)
-        _tile(surface, value, slope, o, d, rows, box, params, tol, reach, nchoices, share, budget, shape, t, g, work,
-              status, cells[q])  # fmt: skip
+        _tile(surface, value, slope, o, d, n, rows, box, params, tol, reach, nchoices, share, budget, shape, t, g,
+              work, status, cells[q], scratch)  # fmt: skip
         for i in range(i0, i1):
             for j in range(j0, j1):
                 r = (i - i0) * (j1 - j0) + (j - j0)
