@@ -24,18 +24,17 @@ per surface-kernel evaluation (a ray outside the box costs none).
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 
 import numpy as np
-from numba import njit, prange, types
+from numba import prange, types
 
 from fsurf.jitcache import Entry
 from fsurf.kernels.polynomial import ROUNDING, PolynomialSurface
 from fsurf.kernels.signatures import along_type, surface_type
 from fsurf.march import robust
-from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments
+from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, borrowing, clip, finite, fixed_arguments
 
 BLOCK = 64  # rays per block of the parallel loop: each block allocates its scratch arrays once
 STACK = 96  # pending pieces per ray: one per halving, and the march tolerance needs about 35
@@ -45,7 +44,7 @@ POLISH_ITERS = 4  # Newton steps on the real F from the polynomial's root
 CONDITION_LIMIT = 1e-7  # fall back when P's error bound exceeds this share of |P|'s largest Bernstein coefficient
 AGREEMENT = 1e3  # the polished root may move this many march tolerances (plus P's own uncertainty), no more
 
-_jit = functools.partial(njit, nogil=True, error_model="numpy")
+_jit = borrowing  # none of these allocates an array: no reference counting (fsurf.march.rays)
 _OK, _FALLBACK = 0, 1
 
 
@@ -236,6 +235,29 @@ def _solve_ray(surface, along, n, bern, rounding, ox, oy, oz, dx, dy, dz, p, t0,
     return math.inf, math.nan, math.nan, math.nan, evals, _FALLBACK
 
 
+@_jit
+def _solve_block(surface, along, n, bern, rounding, origins, directions, box, params, tol, max_distance, first, last,
+                 c, stack, lo_s, hi_s, t_out, grad_out, evals_out, fell):  # fmt: skip
+    """Rays first … last−1 with one block's scratch (c, stack, lo_s, hi_s): a call of its own, compiled without
+    reference counting, so the rays' calls count none either (the parallel loop's body cannot leave it out)."""
+    for i in range(first, last):
+        ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
+        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
+        t0, t1 = clip(ox, oy, oz, dx, dy, dz, box, max_distance)
+        if not t0 <= t1:
+            t, gx, gy, gz, evals, status = math.inf, math.nan, math.nan, math.nan, 0, _OK
+        else:
+            t, gx, gy, gz, evals, status = _solve_ray(
+                surface, along, n, bern, rounding, ox, oy, oz, dx, dy, dz, params, t0, t1, tol, c, stack, lo_s, hi_s
+            )
+        t_out[i] = t
+        grad_out[i, 0] = gx
+        grad_out[i, 1] = gy
+        grad_out[i, 2] = gz
+        evals_out[i] = evals
+        fell[i] = status == _FALLBACK
+
+
 def _solve_rays(
     surface, along, n, bern, rounding, origins, directions, box, params, settings, t_out, grad_out, evals_out, fell
 ):
@@ -247,22 +269,9 @@ def _solve_rays(
         stack = np.empty((STACK, n + 1))
         lo_s = np.empty(STACK)
         hi_s = np.empty(STACK)
-        for i in range(block * BLOCK, min(count, (block + 1) * BLOCK)):
-            ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
-            dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
-            t0, t1 = clip(ox, oy, oz, dx, dy, dz, box, max_distance)
-            if not t0 <= t1:
-                t, gx, gy, gz, evals, status = math.inf, math.nan, math.nan, math.nan, 0, _OK
-            else:
-                t, gx, gy, gz, evals, status = _solve_ray(
-                    surface, along, n, bern, rounding, ox, oy, oz, dx, dy, dz, params, t0, t1, tol, c, stack, lo_s, hi_s
-                )
-            t_out[i] = t
-            grad_out[i, 0] = gx
-            grad_out[i, 1] = gy
-            grad_out[i, 2] = gz
-            evals_out[i] = evals
-            fell[i] = status == _FALLBACK
+        _solve_block(surface, along, n, bern, rounding, origins, directions, box, params, tol, max_distance,
+                     block * BLOCK, min(count, (block + 1) * BLOCK), c, stack, lo_s, hi_s, t_out, grad_out, evals_out,
+                     fell)  # fmt: skip
 
 
 def _signature():
