@@ -124,6 +124,27 @@ def cached_jit(**options):
     return decorate
 
 
+def borrowing(function=None, **options):
+    """numba's njit (nogil, NumPy's error model) without reference counting, for compiled helpers that only
+    borrow the arrays they are handed: they allocate none and return none, and the caller holds the references
+    for the call's length.
+
+    numba counts references to an array with atomic increments and
+    decrements at each call and return that takes it; in per-ray and per-face
+    helpers called millions of times a frame that took a quarter of the
+    certified march (perf: NRT_incref, NRT_decref), and the counters' cache
+    lines bounce between the threads that share the arrays. numba refuses to
+    compile an allocation here (it needs the runtime), so a helper that starts
+    to allocate must move to plain njit.
+
+    `@borrowing` or `@borrowing(inline="always", ...)` (more njit options).
+    """
+    from numba import njit
+
+    compile_ = njit(nogil=True, error_model="numpy", _nrt=False, **options)
+    return compile_ if function is None else compile_(function)
+
+
 # --- entry points: compiled once per machine, loaded after -------------------------------
 
 ANNOUNCE_S = 1.0  # compiles expected to take longer than this are announced

@@ -47,14 +47,14 @@ import numba
 import numpy as np
 from numba import njit, types
 
-from fsurf.jitcache import Entry
+from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.inclusion import fdown as down
 from fsurf.kernels.inclusion import fup as up
 from fsurf.kernels.pruned import slope_type, value_type
 from fsurf.kernels.signatures import surface_type
 from fsurf.march import proven
 from fsurf.march.proven import HIT, STACK, TOUCH, UNPROVEN_EMPTY, UNPROVEN_HIT, monotone, near_zero
-from fsurf.march.rays import Hits, MarchSettings, at, borrowing, box_array, clip, copy_row, finite, refine
+from fsurf.march.rays import Hits, MarchSettings, at, box_array, clip, copy_row, finite, refine
 
 TOP = 16  # rays per side of a top tile
 MONO_RAYS = 64  # cells of at most this many rays are bounded with ∇F·d too (the slope kernel)
@@ -157,7 +157,7 @@ LEVELS = (64, 16, 4, 1, 0)  # a cell of more rays than LEVELS[i] (and at most LE
 @_jit
 def _scratch(rays, nchoices):
     """A tile's working arrays, made once per compiled call for tiles of up to `rays` rays and reused by each:
-    `_tile` then allocates nothing, and is compiled without reference counting (fsurf.march.rays.borrowing)."""
+    `_tile` then allocates nothing, and is compiled without reference counting (fsurf.jitcache.borrowing)."""
     nodes = 2 * rays + 8
     return (
         np.empty((rays, 7)),  # the per-ray state (T0 … DONE)

@@ -23,7 +23,7 @@ from numba import njit
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from fsurf.march.rays import borrowing
+from fsurf.jitcache import borrowing
 
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
 

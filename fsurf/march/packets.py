@@ -34,7 +34,7 @@ import numba
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import Entry
+from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
 from fsurf.march.rays import (
@@ -43,7 +43,6 @@ from fsurf.march.rays import (
     MarchSettings,
     RayBatch,
     at,
-    borrowing,
     clip,
     copy_row,
     finite,

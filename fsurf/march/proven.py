@@ -37,9 +37,10 @@ import math
 
 import numpy as np
 
+from fsurf.jitcache import borrowing
 from fsurf.kernels.inclusion import fdown as down
 from fsurf.kernels.inclusion import fup as up
-from fsurf.march.rays import at, borrowing, copy_row, finite, refine
+from fsurf.march.rays import at, copy_row, finite, refine
 from fsurf.march.robust import _robust
 
 # what one stretch of a ray can come to
@@ -55,7 +56,7 @@ NEAR = 4.0  # a sample within NEAR·tol·|∇F·d| of zero touches the surface .
 TOUCH_SCALE = 1e-6  # ... when its |F| is also this small beside |F| at the stretch's ends
 WIDEN = 4.0 * 2.0**-52  # a piece's box is widened by this share of its coordinates (rounding of o + t d)
 
-_jit = borrowing  # none of these allocates an array: no reference counting (fsurf.march.rays)
+_jit = borrowing  # none of these allocates an array: no reference counting (fsurf.jitcache.borrowing)
 
 
 @_jit(inline="always")

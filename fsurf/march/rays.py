@@ -19,15 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from fsurf.jitcache import borrowing
+
 REFINE_ITERS = 100  # safeguarded Newton/bisection iterations on a bracket
 CHUNK_RAYS = 16384  # rays per compiled call: Ctrl-C and progress are checked between calls
 
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
-# Compiled helpers that only borrow the arrays they are handed (they allocate none and return none) are compiled
-# without numba's reference counting: its atomic increments and decrements of every array argument, at each call
-# and each return, took a quarter of the certified march (perf: NRT_incref/NRT_decref) and bounce the counters'
-# cache lines between threads marching side by side. The caller holds the references for the call's length.
-borrowing = functools.partial(njit, nogil=True, error_model="numpy", _nrt=False)
 
 
 @dataclass(frozen=True)

@@ -41,9 +41,9 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import Entry
+from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.signatures import surface_type
-from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, borrowing, clip, finite, fixed_arguments, refine
+from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments, refine
 
 OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it rather than creep up
 EDGE_ITERS = 64  # bisection iterations to find where F stops being defined

@@ -30,11 +30,11 @@ from collections.abc import Callable
 import numpy as np
 from numba import prange, types
 
-from fsurf.jitcache import Entry
+from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.polynomial import ROUNDING, PolynomialSurface
 from fsurf.kernels.signatures import along_type, surface_type
 from fsurf.march import robust
-from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, borrowing, clip, finite, fixed_arguments
+from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments
 
 BLOCK = 64  # rays per block of the parallel loop: each block allocates its scratch arrays once
 STACK = 96  # pending pieces per ray: one per halving, and the march tolerance needs about 35
@@ -44,7 +44,7 @@ POLISH_ITERS = 4  # Newton steps on the real F from the polynomial's root
 CONDITION_LIMIT = 1e-7  # fall back when P's error bound exceeds this share of |P|'s largest Bernstein coefficient
 AGREEMENT = 1e3  # the polished root may move this many march tolerances (plus P's own uncertainty), no more
 
-_jit = borrowing  # none of these allocates an array: no reference counting (fsurf.march.rays)
+_jit = borrowing  # none of these allocates an array: no reference counting (fsurf.jitcache.borrowing)
 _OK, _FALLBACK = 0, 1
 
 

@@ -42,7 +42,7 @@ import math
 import numpy as np
 from numba import njit, types
 
-from fsurf.jitcache import compiled_modules
+from fsurf.jitcache import borrowing, compiled_modules
 from fsurf.kernels.inclusion import fdown, fup, imul
 from fsurf.kernels.signatures import interval_type, packet_signature, packet_type, surface_type
 
@@ -90,14 +90,14 @@ def _capped(grid, x, y, z, f, fx, fy, fz):
     return f, fx, fy, fz
 
 
-@_jit
+@borrowing
 def _value(surface, params, grid, x, y, z):
     """G and ∇G at one point, by the point kernel."""
     f, fx, fy, fz = surface(x, y, z, params)
     return _capped(grid, x, y, z, f, fx, fy, fz)
 
 
-@_jit
+@borrowing
 def _evaluate(surface, packet, use_packet, params, grid, pts, vals, m):
     """G and ∇G at the first m points (columns of pts: x, y, z rows) into vals' rows (G, Gx, Gy, Gz): by the
     packet kernel (vectorised, fsurf.kernels.packet) where use_packet, else point by point."""
@@ -176,7 +176,7 @@ def f_bounds(interval, slope, narrow, params, xlo, xhi, ylo, yhi, zlo, zhi):
     return flo, fhi
 
 
-@_jit
+@borrowing
 def _may_hold(interval, slope, narrow, params, grid, n, i0, i1, j0, j1, k0, k1):
     """Whether G may be 0 in the cells [i0, i1) × [j0, j1) × [k0, k1) (F's bounds as `f_bounds` gives them)."""
     xlo, xhi = _coord(grid, n, 0, i0), _coord(grid, n, 0, i1)
@@ -273,7 +273,7 @@ def _sample(surface, packet, use_packet, params, grid, n, base, cells, size):
 # --- roots, QEF, projection ----------------------------------------------------------
 
 
-@_jit
+@borrowing
 def _root(surface, params, grid, ox, oy, oz, dx, dy, dz, ta, fa, tb, fb, tol):
     """A sign change of G on o + t d between ta and tb (fa, fb on opposite sides of 0; NaN is outside):
     safeguarded Newton from the end nearer 0, bisection where Newton leaves the bracket.
@@ -437,7 +437,7 @@ def _projections(surface, packet, use_packet, params, grid, q, box_lo, box_hi, t
         r += 1
 
 
-@_jit
+@borrowing
 def _jacobi(a, vectors, values):
     """Eigenvalues and eigenvectors (columns) of a symmetric 3×3 matrix `a` (overwritten)."""
     for i in range(3):
@@ -541,7 +541,7 @@ def _qef(count, s, a, b, origin, box_lo, box_hi, row, vectors, values, x):
         x[k] = min(max(x[k] + origin[row, k], box_lo[row, k]), box_hi[row, k])
 
 
-@_jit
+@borrowing
 def _project(surface, params, grid, q, box_lo, box_hi, flat_axis, tol):
     """q moved onto G = 0 along ∇G(q) (its `flat_axis` component dropped: -1 keeps all) within the box,
     by bracketed Newton: (x, y, z, G, Gx, Gy, Gz, moved). moved is False where the line finds no sign change."""
@@ -573,7 +573,7 @@ def _project(surface, params, grid, q, box_lo, box_hi, flat_axis, tol):
     return q[0] + t * dx, q[1] + t * dy, q[2] + t * dz, g2, gx2, gy2, gz2, True
 
 
-@_jit
+@borrowing
 def _crossing(surface, params, grid, n, values, base, i, j, k, axis, tol):
     """The crossing on the lattice edge from corner (i, j, k) along `axis`: (x, y, z, nx, ny, nz), normal unit."""
     size = values.shape[0]

@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import Entry
+from fsurf.jitcache import Entry, borrowing
 
 BAND = 2  # grid cells around each triangle's bounding box where distances are computed exactly
 SWEEPS = 2  # rounds of the six axis sweeps that carry the nearest triangle outwards
@@ -29,7 +29,7 @@ SWEEPS = 2  # rounds of the six axis sweeps that carry the nearest triangle outw
 _jit = functools.partial(njit, nogil=True, error_model="numpy")
 
 
-@_jit
+@borrowing
 def _closest(px, py, pz, a, b, c):
     """The point of triangle abc nearest p and where it lies: 0 inside the face, 1-3 on edge ab, bc, ca,
     4-6 at vertex a, b, c (Ericson, Real-Time Collision Detection, 5.1.5)."""
@@ -67,7 +67,7 @@ def _closest(px, py, pz, a, b, c):
     return a[0] + abx * v + acx * w, a[1] + aby * v + acy * w, a[2] + abz * v + acz * w, 0
 
 
-@_jit
+@borrowing
 def _distance(vertices, faces, t, px, py, pz):
     a, b, c = vertices[faces[t, 0]], vertices[faces[t, 1]], vertices[faces[t, 2]]
     qx, qy, qz, _ = _closest(px, py, pz, a, b, c)
@@ -96,7 +96,7 @@ def _band(vertices, faces, axes_x, axes_y, axes_z, lo, step, best, nearest):
                         best[i, j, k], nearest[i, j, k] = d, t
 
 
-@_jit
+@borrowing
 def _try(vertices, faces, axes_x, axes_y, axes_z, best, nearest, i, j, k, t):
     if t >= 0 and t != nearest[i, j, k]:
         d = _distance(vertices, faces, t, axes_x[i], axes_y[j], axes_z[k])

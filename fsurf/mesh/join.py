@@ -14,15 +14,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange, types
 
-from fsurf.jitcache import Entry
+from fsurf.jitcache import Entry, borrowing
 
 BUCKET = 4  # keys per bucket of the lookup table, on average
 
 
-@njit(nogil=True)
+@borrowing
 def _find(sorted_keys, order, starts, shift, key):
     """The vertex number of `key`, or -1 where no block made it: its bucket (key >> shift) from `starts`,
-    then a binary search inside it, so a lookup touches two or three cache lines, not twenty."""
+    then a binary search inside it, so a lookup touches two or three cache lines, not twenty. Compiled
+    without reference counting: counting three shared arrays at each of a quad's four lookups cost more
+    than the search (2M quads joined in 0.81 s with it, 0.44 s without)."""
     bucket = key >> shift
     if bucket < 0 or bucket + 1 >= starts.size:
         return -1

@@ -24,7 +24,7 @@ import functools
 import numpy as np
 from numba import njit, types
 
-from fsurf.jitcache import compiled_modules
+from fsurf.jitcache import borrowing, compiled_modules
 from fsurf.kernels.signatures import interval_type, surface_type
 from fsurf.mesh.cells import _config, _coord, _negative, _value, f_bounds, narrowed
 
@@ -41,7 +41,7 @@ def _g_may_vanish(grid, flo, fhi, xlo, xhi, ylo, yhi, zlo, zhi):
     return flo <= 0.0 <= fhi
 
 
-@njit(nogil=True, error_model="numpy")
+@borrowing
 def _may_hold_box(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     """Whether G may be 0 in the box (fsurf.mesh.cells._may_hold for a box of any size, narrowed as there)."""
     flo, fhi = f_bounds(interval, slope, True, params, xlo, xhi, ylo, yhi, zlo, zhi)
@@ -50,7 +50,7 @@ def _may_hold_box(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     return _g_may_vanish(grid, flo, fhi, xlo, xhi, ylo, yhi, zlo, zhi)
 
 
-@njit(nogil=True, error_model="numpy")
+@borrowing
 def _hold_monotone(interval, slope, params, grid, xlo, xhi, ylo, yhi, zlo, zhi):
     """(whether G may be 0 in the box, as _may_hold_box; the axes along which G is proven monotone there, as
     bits: its interval ∂G/∂axis excludes 0, so G meets each line along that axis at most once), from the
