@@ -137,3 +137,49 @@ def test_every_module_with_compiled_code_is_in_the_cache_key():
             compiling.add(path.relative_to(package).as_posix())
     assert compiling - set(jitcache.COMPILED_MODULES) == set()
     assert all((package / name).exists() for name in jitcache.COMPILED_MODULES)
+
+
+def _calls_in(dispatcher, name: str) -> int:
+    """How many calls of the runtime function `name` the compiled code of `dispatcher` makes (every signature)."""
+    return sum(r.library.get_llvm_str().count(f"call void @{name}(") for r in dispatcher.overloads.values())
+
+
+def test_a_borrowing_helper_counts_no_references_where_njit_does():
+    """The point of `borrowing`: a helper handed arrays in a loop makes no atomic reference counts, and
+    gives the same answer as the same helper under plain njit (which counts them)."""
+    from numba import njit
+
+    def segment_sum(a, lo, hi):
+        s = 0.0
+        for i in range(lo, hi):
+            s += a[i]
+        return s
+
+    def caller(helper):
+        def run(a, b):
+            total = 0.0
+            for k in range(a.size - 1):
+                total += helper(a, k, k + 2) * b[k] + helper(b[k:], 0, 1)
+            return total
+
+        return njit(run)
+
+    plain, borrowed = njit(segment_sum), jitcache.borrowing(segment_sum)
+    a, b = np.linspace(0.0, 1.0, 50), np.linspace(1.0, 2.0, 50)
+    with_counts, without = caller(plain), caller(borrowed)
+    assert without(a, b) == with_counts(a, b)
+    assert _calls_in(plain, "NRT_incref") + _calls_in(plain, "NRT_decref") > 0
+    assert _calls_in(borrowed, "NRT_incref") + _calls_in(borrowed, "NRT_decref") == 0
+
+
+def test_a_borrowing_helper_cannot_allocate():
+    """An allocation needs numba's runtime, which a borrowing helper leaves out: numba refuses to compile it,
+    so a helper that starts to allocate cannot hand the caller an array nobody counts."""
+    from numba.core.errors import TypingError
+
+    @jitcache.borrowing
+    def makes(n):
+        return np.empty(n)
+
+    with pytest.raises(TypingError):
+        makes(3)
