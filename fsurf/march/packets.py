@@ -37,17 +37,7 @@ from numba import njit, prange, types
 from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
-from fsurf.march.rays import (
-    REFINE_ITERS,
-    Hits,
-    MarchSettings,
-    RayBatch,
-    at,
-    clip,
-    copy_row,
-    finite,
-    fixed_arguments,
-)
+from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, clip, copy_row, finite, fixed_arguments
 from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge, turned_twice
 
 BLOCK = 256  # rays a thread takes at a time: small, so that blocks can be handed out evenly
