@@ -226,14 +226,15 @@ def _after_dip_sample(s, k, fm, mx, my, mz, gm, min_step, max_step, tol, max_ste
 
 @_jit(forceinline=True)
 def _after_refine_sample(s, k, n, fn, nx, ny, nz, gn, min_step, max_step, tol, max_steps):
-    """One iterate of rays.refine at n (= tq): keep the bracket, stop when it is narrower than tol."""
+    """One iterate of rays.refine at n (= tq): keep the bracket, stop as rays.refine stops."""
     s[k, _ITER] += 1.0
     stop = False
     if not finite(fn):
         s[k, _B] = n  # undefined inside the bracket: keep the half nearer the start of the ray
     else:
         moved = abs(n - s[k, _C])
-        s[k, _C], s[k, _FC], s[k, _GC], s[k, _CX], s[k, _CY], s[k, _CZ] = n, fn, gn, nx, ny, nz
+        shrank = abs(fn) <= 0.5 * abs(s[k, _FC])  # else the next iterate bisects (gradient 0), as rays.refine's
+        s[k, _C], s[k, _FC], s[k, _GC], s[k, _CX], s[k, _CY], s[k, _CZ] = n, fn, gn if shrank else 0.0, nx, ny, nz
         if fn == 0.0:
             stop = True
         else:
@@ -241,7 +242,7 @@ def _after_refine_sample(s, k, n, fn, nx, ny, nz, gn, min_step, max_step, tol, m
                 s[k, _A], s[k, _FA] = n, fn
             else:
                 s[k, _B], s[k, _FBR] = n, fn
-            stop = moved < tol or s[k, _B] - s[k, _A] < tol
+            stop = (moved < tol and shrank) or s[k, _B] - s[k, _A] < tol
     if not stop and s[k, _ITER] < REFINE_ITERS:
         return _refine_next(s, k)
     if not finite(s[k, _FC]):  # nothing defined found: the bracket's start, sampled again for its gradient

@@ -161,7 +161,9 @@ def clip(ox, oy, oz, dx, dy, dz, box, max_distance):
 
 @borrowing
 def refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
-    """Root in a sign-change bracket [a, b] by Newton, falling back to bisection."""
+    """Root in a sign-change bracket [a, b] by Newton, falling back to bisection (outside the bracket, or after a
+    step that did not halve |F|); it ends when the bracket is narrower than tol, or a step that halved |F| moved
+    less than tol."""
     if abs(fa) < abs(fb):
         c, fc, gc = a, fa, ga
     else:
@@ -179,14 +181,17 @@ def refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
             b = n
             continue
         moved = abs(n - c)
-        c, fc, gc, cx, cy, cz = n, fn, gn, nx, ny, nz
+        # a step that did not halve |F| says nothing of convergence (beside a domain edge, as of y^(1/3) at 0,
+        # F's slope can be huge and Newton's step tiny far from the root): it ends nothing, the next one bisects
+        shrank = abs(fn) <= 0.5 * abs(fc)
+        c, fc, gc, cx, cy, cz = n, fn, gn if shrank else 0.0, nx, ny, nz
         if fn == 0.0:
             break
         if (fn < 0.0) == (fa < 0.0):
             a, fa = n, fn
         else:
             b, fb = n, fn
-        if moved < tol or b - a < tol:
+        if (moved < tol and shrank) or b - a < tol:
             break
     if evals == 0 or not finite(fc):
         c, fc = a, fa
