@@ -182,8 +182,9 @@ def skipped_roots(r, F, before, finer_than: float):
         flat = np.all(F(*(o[rays][:, None, :] + ts[..., None] * d[rays][:, None, :]).transpose(2, 0, 1)) == 0, axis=1)
         rays, found = rays[~(flat & np.isfinite(hits))], found[~(flat & np.isfinite(hits))]
     if finer_than > 0 and rays.size:
-        # the next sign change after the root, within finer_than
-        after = found + 4 * step
+        # the next sign change after the root, within finer_than: from the reference's next step on, so
+        # that a dip whose two crossings lie a few steps apart counts as the feature it is
+        after = found + 1.5 * step
         _, t_end, _ = clip_to_box(o[rays], d[rays], (BOX[0],) * 3, (BOX[1],) * 3)
         nxt, _ = first_crossings(F, o[rays], d[rays], after, np.minimum(after + finer_than, t_end), step)
         rays = rays[~np.isfinite(nxt)]
@@ -194,6 +195,19 @@ def skipped_roots(r, F, before, finer_than: float):
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(text=scripts())
 def test_generated_equations_hit_only_the_surface_and_skip_no_root(method, text):
+    hits_only_the_surface_and_skips_no_root(method, text)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_root_beside_a_domain_edge_is_refined_to_and_not_the_edge(method):
+    """Found by the property test above, exploring: y^(1/3) is undefined below 0 and infinitely steep at it,
+    so Newton's steps from the edge move less than tol while F stays far from zero. Those steps ended the
+    refinement, and robust reported the edge as a hit 6.5 tol off the surface, the root just before it
+    skipped; a step must halve |F| to end it (fsurf.march.rays.refine)."""
+    hits_only_the_surface_and_skips_no_root(method, "g(u, v) := sin(u) + v/2; g(g((y)^(1/3), y), y) = 0.01")
+
+
+def hits_only_the_surface_and_skips_no_root(method: str, text: str) -> None:
     try:
         r = fsurf.render(text, **VIEW, **METHODS[method])
     except FsurfError as err:  # an equation the language refuses: one clear sentence
