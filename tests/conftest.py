@@ -28,12 +28,12 @@ def update_golden(request) -> bool:
     return request.config.getoption("--update-golden")
 
 
-# Property tests search the same examples on every CI run, so main never goes red by chance;
-# locally they explore new ones each time.
+# Property tests search the same examples on every run, CI's and the README's `pytest` alike, so neither goes
+# red by chance; FSURF_EXPLORE=1 lets them explore new ones (and keep what fails in .hypothesis/ to replay).
 from hypothesis import settings  # noqa: E402
 
 settings.register_profile("ci", derandomize=True, print_blob=True)
-if os.environ.get("CI"):
+if not os.environ.get("FSURF_EXPLORE"):
     settings.load_profile("ci")
 
 
