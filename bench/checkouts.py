@@ -24,12 +24,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-SCENES = {  # name → (equation, render options): the issue 16 timings' scenes and a polynomial one
-    "eggcrate": ("sin(x) sin(y) sin(z) = -0.1", dict(width=500, height=500, bounds=(-5, 5), eye=(12, 9, 15))),
-    "lattice": (
-        "max(sqrt(x^2+y^2+z^2)*30 - 25, abs(sin(30x) cos(30y) + sin(30y) cos(30z) + sin(30z) cos(30x)) - 0.2) = 0",
-        dict(width=512, height=512, bounds=(-1, 1), eye=(0, 0, 3.2), fov=36),
-    ),
+from bench.hard_scenes import TIMED
+
+SCENES = {  # name → (equation, render options): the issue 16 timings' scenes (bench.hard_scenes) and a polynomial one
+    "eggcrate": TIMED["bounded eggcrate 500²"],
+    "lattice": TIMED["lattice in a sphere 512²"],
     "torus": ("(x^2+y^2+z^2+3)^2 = 16(x^2+y^2)", dict(width=500, height=500, bounds=(-5, 5), eye=(12, 9, 15))),
 }
 
