@@ -348,6 +348,7 @@ def render_scene(
         "plan": plan,  # the render plan: "used" (no sympy), "written", or why there is none (fsurf.kernels.plan)
     }
     stats["skip_empty"] = marcher.skipper is not None  # empty-space skipping ran (fsurf.march.skip)
+    stats["packets"] = marcher.packet is not None  # rays sampled in packets by F's packet kernel (fsurf.kernels.packet)
     if marcher.note:
         stats["note"] = marcher.note
     stats["solver"] = marcher.reason  # "polynomial (degree 4)", or why the scene is marched
@@ -478,7 +479,8 @@ def _planned(scene: Scene, key: str):
     The plan holds what `choose` chose when it was written. Robust's choice
     also depends on what this machine has compiled (the empty-space pre-pass,
     the packet marcher): a plan is written only when neither ran, and read
-    only while neither could.
+    only while neither could. Certified's plan names F's packet kernel where
+    packets pay, used when it and the marcher's packet form are compiled.
     """
     import importlib
 
@@ -517,32 +519,60 @@ def _planned(scene: Scene, key: str):
             importlib.import_module(module)
             entries.append(ENTRIES[name])
         reason = str(chosen["reason"])
+        packet = _planned_packet(chosen.get("packet"))
     except (KeyError, TypeError, ValueError, ImportError):
         return None  # a plan of another shape: rebuilt
+    if packet is not None:
+        from fsurf.march import frustum
+
+        entries = [frustum.PACKET_ENTRY if entry is frustum.ENTRY else entry for entry in entries]
     params = kernel.parameter_array(scene.env.parameters)
     marcher = Marcher(
-        scene, kernel.surface, params, reason, interval=interval, polynomial=polynomial, entries=tuple(entries)
-    )
+        scene, kernel.surface, params, reason, interval=interval, polynomial=polynomial, entries=tuple(entries),
+        packet=packet,
+    )  # fmt: skip
     return kernel, marcher
+
+
+def _planned_packet(facts):
+    """The packet kernel a certified plan names, where it and the certified marcher's packet form are compiled."""
+    if facts is None:
+        return None
+    from fsurf.kernels import plan as plans
+    from fsurf.march import frustum, packets
+
+    if not packets.enabled() or not frustum.PACKET_ENTRY.cached():
+        return None
+    return plans.load_packet(facts)
 
 
 def _write_plan(key: str, scene: Scene, expr, kernel, marcher) -> str:
     """Keep what `compiled` found as the scene's render plan; says "written", or why there is none."""
     from fsurf.kernels import plan as plans
 
-    if marcher.skipper is not None or marcher.packet is not None or marcher.note:
+    certified = marcher.interval is not None and marcher.polynomial is None
+    if marcher.skipper is not None or (marcher.packet is not None and not certified) or marcher.note:
         return "none: this marcher depends on what the machine has compiled (the pre-pass, packets)"
     facts = plans.kernel_facts(kernel)
     if facts is None:
         return "none: the kernel reads a table of monomials"
     if kernel.fourier and marcher.interval is None:
         return "none: fourier() terms are planned for the certified marcher only"
+    entries = marcher.entries
+    if marcher.packet is not None:  # the plan names the marcher without packets; reading it asks for them again
+        from fsurf.march import frustum
+
+        entries = [frustum.ENTRY if entry is frustum.PACKET_ENTRY else entry for entry in entries]
     chosen = {
         "reason": marcher.reason,
-        "entries": [[entry.function.__module__, entry.name] for entry in marcher.entries],
+        "entries": [[entry.function.__module__, entry.name] for entry in entries],
         "interval": None if marcher.interval is None else plans.pruned_facts(marcher.interval),
         "polynomial": None if marcher.polynomial is None else plans.polynomial_facts(marcher.polynomial),
     }
+    if certified:
+        from fsurf.march import packets
+
+        chosen["packet"] = packets.plan_facts(expr, scene.equation.parameters, scene.equation.text, kernel)
     robust = None
     if scene.method == "robust" and marcher.polynomial is None:
         from fsurf.march import packets

@@ -104,6 +104,28 @@ def load_generated(source: str, kind: str):
         return module
 
 
+def from_disk(dispatcher, signature) -> bool:
+    """Load `signature`'s machine code from numba's cache into `dispatcher`; False when it is not there.
+
+    numba's Dispatcher.compile loads from the cache when it can and compiles
+    otherwise; this asks the cache alone (numba's own `_cache.load_overload`,
+    then the same registration compile does), so a render never waits for a
+    compile it did not ask for (a packet kernel's decorator has no signature).
+    """
+    from numba.core.compiler_lock import global_compiler_lock
+
+    with global_compiler_lock:
+        if dispatcher.overloads:
+            return True
+        cres = dispatcher._cache.load_overload(signature, dispatcher.targetctx)
+        if cres is None:
+            return False
+        dispatcher._cache_hits[signature] += 1
+        dispatcher.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+        dispatcher.add_overload(cres)
+        return True
+
+
 def load_recorded(kind: str, key: str):
     """The module of a kernel the cache holds under `key` (a render plan names it), or None where it cannot be trusted.
 

@@ -44,7 +44,7 @@ from pathlib import Path
 import sympy
 
 from fsurf.kernels import surface
-from fsurf.kernels.cache import digest, load_generated
+from fsurf.kernels.cache import digest, from_disk, load_generated
 from fsurf.kernels.fourier_packet import SOURCE_HASH as FOURIER_HASH
 from fsurf.kernels.signatures import packet_signature
 from fsurf.kernels.surface import (
@@ -388,28 +388,6 @@ def generated(expr: sympy.Expr, parameters: tuple[str, ...], equation: str, vect
     return generate_packet(expr, parameters, equation, vector)
 
 
-def _from_disk(dispatcher) -> bool:
-    """Load PACKET_SIGNATURE's machine code from numba's cache into `dispatcher`; False when it is not there.
-
-    numba's Dispatcher.compile loads from the cache when it can and compiles
-    otherwise; this asks the cache alone (numba's own `_cache.load_overload`,
-    then the same registration compile does), so a render never waits for a
-    compile it did not ask for.
-    """
-    from numba.core.compiler_lock import global_compiler_lock
-
-    with global_compiler_lock:
-        if dispatcher.overloads:
-            return True
-        cres = dispatcher._cache.load_overload(packet_signature, dispatcher.targetctx)
-        if cres is None:
-            return False
-        dispatcher._cache_hits[packet_signature] += 1
-        dispatcher.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
-        dispatcher.add_overload(cres)
-        return True
-
-
 def load_packet(
     expr: sympy.Expr, parameters: tuple[str, ...] = (), equation: str = "", compile: bool = True, vector: bool = True
 ):
@@ -433,7 +411,7 @@ def load_packet(
         start = time.perf_counter()
         module = load_generated(made.source, "packet")
         dispatcher = module.surface_packet
-        cached = _from_disk(dispatcher)
+        cached = from_disk(dispatcher, packet_signature)
         if not cached:
             if not compile:
                 return None

@@ -180,6 +180,17 @@ def load_pruned(facts: dict):
     return PrunedKernels(module.value, module.slope, int(facts["choices"]), Path(module.__file__).read_text("utf-8"))
 
 
+def load_packet(facts: dict):
+    """The packet kernel a plan names (its dispatcher), where its machine code is in numba's cache; else None:
+    a planned render never compiles one (the REPL does, in the background: fsurf.march.packets)."""
+    from fsurf.kernels.signatures import packet_signature
+
+    module = cache.load_recorded("packet", facts["digest"])
+    if module is None or not cache.from_disk(module.surface_packet, packet_signature):
+        return None
+    return module.surface_packet
+
+
 def polynomial_facts(solver) -> dict:
     return {
         "digest": cache.digest(solver.source),

@@ -51,10 +51,11 @@ from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.inclusion import fdown as down
 from fsurf.kernels.inclusion import fup as up
 from fsurf.kernels.pruned import slope_type, value_type
-from fsurf.kernels.signatures import surface_type
+from fsurf.kernels.signatures import packet_type, surface_type
 from fsurf.march import proven
+from fsurf.march.lanes import admit, lanes, sample
 from fsurf.march.proven import HIT, STACK, TOUCH, UNPROVEN_EMPTY, UNPROVEN_HIT, monotone, near_zero
-from fsurf.march.rays import Hits, MarchSettings, at, box_array, clip, copy_row, finite, refine
+from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, at, box_array, clip, copy_row, finite, refine
 
 TOP = 16  # rays per side of a top tile
 MONO_RAYS = 64  # cells of at most this many rays are bounded with ∇F·d too (the slope kernel)
@@ -63,6 +64,7 @@ SWEEP_STEPS = 24  # Lipschitz steps a ray may take through a leaf cell before fs
 SAFE = 1.0 - 2.0**-20  # Lipschitz steps are shortened by this factor, against rounding in |F|
 ASPECT = 1.0  # a cell is cut in depth while it is deeper than ASPECT times its width
 CELL_STACK = 512  # pending cells per tile
+PACKET_RAYS = 64  # rays of monotone cells that wait to be sampled together (`_wait`), when F has a packet kernel
 CHUNK_TILES = 8  # at most this many tiles per compiled call: threads take the next chunk when done, and Ctrl-C and
 # progress are checked between chunks
 
@@ -143,8 +145,8 @@ def _cell_box(bounds, k, ta, tb, box, lo, hi):
 # --- one tile --------------------------------------------------------------------------------
 
 # columns of a tile's per-ray state: the segment in the box and |F|'s scale (fsurf.march.proven's `ends`), the
-# last point evaluated (reused by the next cell), and whether the ray is done
-T0, T1, SCALE, LAST_T, LAST_F, LAST_G, DONE = range(7)
+# last point evaluated (reused by the next cell), whether the ray is done, and whether it waits in the packet queue
+T0, T1, SCALE, LAST_T, LAST_F, LAST_G, DONE, WAITING = range(8)
 # columns of the per-ray work: point evaluations, own interval evaluations, shares of the cells' ones,
 # and the length of the ray that shared cells proved empty (at the end: its share of the searched length)
 POINT, OWN, SHARED, CULLED = range(4)
@@ -152,6 +154,12 @@ POINT, OWN, SHARED, CULLED = range(4)
 # value kernel, by the slope kernel, culled, proven monotone, finished ray by ray (leaves), cut
 VALUE_CELLS, SLOPE_CELLS, CULLED_CELLS, MONOTONE_CELLS, LEAF_CELLS, CUT_CELLS = range(6)
 LEVELS = (64, 16, 4, 1, 0)  # a cell of more rays than LEVELS[i] (and at most LEVELS[i - 1]) is on level i
+# columns of the packet queue's record of each waiting ray (`_wait`): its monotone cell's stretch [a, b] with F and
+# ∇F·d at its ends, which becomes rays.refine's bracket, then the bracket's best point c (F, ∇F·d, ∇F) and the
+# evaluations; and of its slot: the ray, the lanes of its stretch's ends (-1: known), the row of its cell's choices
+RA, RFA, RGA, RB, RFB, RGB, RC, RFC, RGC, RCX, RCY, RCZ, REVALS = range(13)
+RECORD = 13
+S_RAY, S_LANE_A, S_LANE_B, S_CELL = range(4)
 
 
 @_jit
@@ -160,7 +168,7 @@ def _scratch(rays, nchoices):
     `_tile` then allocates nothing, and is compiled without reference counting (fsurf.jitcache.borrowing)."""
     nodes = 2 * rays + 8
     return (
-        np.empty((rays, 7)),  # the per-ray state (T0 … DONE)
+        np.zeros((rays, 8)),  # the per-ray state (T0 … WAITING)
         np.empty((nodes, 4), dtype=np.int64),  # the quadtree: rect, kids, bounds
         np.empty((nodes, 2), dtype=np.int64),
         np.empty((nodes, 12)),
@@ -175,22 +183,30 @@ def _scratch(rays, nchoices):
         np.zeros(nchoices, dtype=np.int8),
         np.empty(3),  # a cell's box
         np.empty(3),
+        lanes(2 * rays),  # the packet queue (`_wait`): its points, two a ray at most
+        np.empty((rays, 4), dtype=np.int64),  # its slots
+        np.empty((rays, RECORD)),  # its rays' stretches and refinements
+        np.empty(rays, dtype=np.int64),  # those still refining
+        np.zeros((rays, nchoices), dtype=np.int8),  # the choices of their cells
     )
 
 
 @borrowing
-def _tile(surface, value, slope, o, d, n, rows, box, p, tol, reach, nchoices, share, budget, shape, out_t, out_g, work,
-          out_status, cells, scratch):  # fmt: skip
+def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, nchoices, share, budget, shape, out_t,
+          out_g, work, out_status, cells, scratch):  # fmt: skip
     """The first n rays of o, d (n, 3: one tile, `rows` rows of them one after another) into the out arrays.
-    `scratch` is `_scratch`'s."""
+    `scratch` is `_scratch`'s; `packet` the packet kernel of F (fsurf.kernels.packet), or None."""
     cols = n // rows
     mono_rays, leaf_rays, aspect, sweep = shape[0], shape[1], shape[2], int(shape[3])
-    state, rect, kids, bounds, cell_k, cell_a, cell_b, cell_c, out_c, seg_a, seg_b, seg_c, seg_out, lo, hi = scratch
+    state, rect, kids, bounds, cell_k, cell_a, cell_b, cell_c, out_c = scratch[:9]
+    seg_a, seg_b, seg_c, seg_out, lo, hi, lane, slot, record, refining, queue_c = scratch[9:]
+    packing = packet is not None  # monotone cells' rays wait to be sampled in packets (`_wait`), else one at a time
+    waiting, lanes_used, queued_cells = 0, 0, 0  # the packet queue: its rays, their points, their cells
     lo_all, hi_all = math.inf, -math.inf
     for r in range(n):
         t0, t1 = clip(o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], box, reach)
         state[r, T0], state[r, T1], state[r, SCALE] = t0, t1, -1.0
-        state[r, LAST_T], state[r, DONE] = math.nan, 0.0 if t0 <= t1 else 1.0
+        state[r, LAST_T], state[r, DONE], state[r, WAITING] = math.nan, 0.0 if t0 <= t1 else 1.0, 0.0
         out_t[r], out_status[r] = math.inf, PROVEN
         out_g[r, 0], out_g[r, 1], out_g[r, 2] = math.nan, math.nan, math.nan
         work[r, POINT], work[r, OWN], work[r, SHARED], work[r, CULLED] = 0.0, 0.0, 0.0, 0.0
@@ -211,13 +227,12 @@ def _tile(surface, value, slope, o, d, n, rows, box, p, tol, reach, nchoices, sh
         k, ta, tb = cell_k[top], cell_a[top], cell_b[top]
         i0, i1, j0, j1 = rect[k, 0], rect[k, 1], rect[k, 2], rect[k, 3]
         # -- the rays still searching in this cell, and the part of [ta, tb] they cover
-        active, lo_t, hi_t = 0, math.inf, -math.inf
-        for i in range(i0, i1):
-            for j in range(j0, j1):
-                r = i * cols + j
-                if state[r, DONE] == 0.0 and state[r, T0] <= tb and state[r, T1] >= ta:
-                    active += 1
-                    lo_t, hi_t = min(lo_t, max(ta, state[r, T0])), max(hi_t, min(tb, state[r, T1]))
+        active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb)
+        if queued:  # one of them waits in the packet queue, for a nearer stretch: those answers first
+            _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget, out_t,
+                   out_g, work, out_status, lane, slot, record, refining, waiting, lanes_used)  # fmt: skip
+            waiting, lanes_used, queued_cells = 0, 0, 0
+            active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb)
         if active == 0:
             continue
         ta, tb = lo_t, hi_t
@@ -257,6 +272,13 @@ def _tile(surface, value, slope, o, d, n, rows, box, p, tol, reach, nchoices, sh
         mono = not culled and monotone(flo, fhi, slo, shi)
         # a bound on |dF/dt| along every ray of the cell, where F is finite there (no pole): Lipschitz steps
         steep = max(abs(slo), abs(shi)) if -math.inf < flo and fhi < math.inf else math.inf
+        if mono and packing:  # its rays join the packet queue, which is sampled when full (or as they are needed)
+            if waiting > 0 and waiting + active > PACKET_RAYS:
+                _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget,
+                       out_t, out_g, work, out_status, lane, slot, record, refining, waiting, lanes_used)  # fmt: skip
+                waiting, lanes_used, queued_cells = 0, 0, 0
+            copy_row(queue_c, queued_cells, out_c)
+            queued_cells += 1
         for i in range(i0, i1):
             for j in range(j0, j1):
                 r = i * cols + j
@@ -269,6 +291,9 @@ def _tile(surface, value, slope, o, d, n, rows, box, p, tol, reach, nchoices, sh
                         known = flo > 0.0 or fhi < 0.0
                         state[r, LAST_T] = b if known else math.nan
                         state[r, LAST_F], state[r, LAST_G] = math.copysign(math.inf, flo), math.nan
+                    elif mono and packing:
+                        waiting, lanes_used = _wait(o, d, r, a, b, state, lane, slot, record, waiting, lanes_used,
+                                                    queued_cells - 1)  # fmt: skip
                     elif mono:
                         _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, out_c, seg_a, seg_b, seg_c,
                                       seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
@@ -306,6 +331,9 @@ def _tile(surface, value, slope, o, d, n, rows, box, p, tol, reach, nchoices, sh
                         cell_k[top], cell_a[top], cell_b[top] = q, a, b
                         copy_row(cell_c, top, out_c)
                         top += 1
+    if waiting > 0:
+        _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget, out_t,
+               out_g, work, out_status, lane, slot, record, refining, waiting, lanes_used)  # fmt: skip
     for r in range(n):
         searched = min(out_t[r], state[r, T1]) - state[r, T0]
         work[r, CULLED] = min(1.0, work[r, CULLED] / searched) if searched > 0.0 else 0.0
@@ -380,6 +408,147 @@ def _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, 
          work, out_status)  # fmt: skip
 
 
+@_jit(inline="always")
+def _searching(state, i0, i1, j0, j1, cols, ta, tb):
+    """Of a cell's rays, how many still search in [ta, tb], the part of it they cover, and whether one of them
+    waits in the packet queue."""
+    active, lo_t, hi_t, queued = 0, math.inf, -math.inf, False
+    for i in range(i0, i1):
+        for j in range(j0, j1):
+            r = i * cols + j
+            if state[r, DONE] == 0.0 and state[r, T0] <= tb and state[r, T1] >= ta:
+                active += 1
+                lo_t, hi_t = min(lo_t, max(ta, state[r, T0])), max(hi_t, min(tb, state[r, T1]))
+                queued = queued or state[r, WAITING] != 0.0
+    return active, lo_t, hi_t, queued
+
+
+@_jit(inline="always")
+def _wait(o, d, r, a, b, state, lane, slot, record, waiting, lanes_used, cell):
+    """Ray r's stretch [a, b] of a monotone cell (whose choices are row `cell`) joins the packet queue: the points
+    of its ends that are not known from the cell before become lanes. Returns the queue's new counts."""
+    m, n = waiting, lanes_used
+    slot[m, S_RAY], slot[m, S_LANE_A], slot[m, S_CELL] = r, -1, cell
+    record[m, RA], record[m, RB] = a, b
+    if state[r, LAST_T] == a:  # (F's sign alone, ±inf, is enough here: `_start`'s `known`)
+        record[m, RFA], record[m, RGA] = state[r, LAST_F], state[r, LAST_G]
+    else:
+        slot[m, S_LANE_A] = n
+        admit(lane, n, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], a)
+        n += 1
+    slot[m, S_LANE_B] = n
+    admit(lane, n, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], b)
+    state[r, WAITING] = 1.0
+    return m + 1, n + 1
+
+
+@borrowing
+def _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget, out_t, out_g,
+           work, out_status, lane, slot, record, refining, waiting, lanes_used):  # fmt: skip
+    """`_monotone_ray` for every ray in the packet queue, their samples taken together by the packet kernel.
+
+    Rays of monotone cells wait there (`_wait`) until PACKET_RAYS of them
+    have gathered, or a cell of one of them is next: the ends of all their
+    stretches are one packet, then each iterate of all their refinements is
+    one. Each ray's cells are still taken in its own order, and the rules
+    are `_monotone_ray`'s and rays.refine's step for step, so the answers
+    differ from the point kernel's only by the packet kernel's rounding
+    (fsurf.kernels.vecmath).
+    """
+    if packet is None:
+        return
+    sample(packet, p, lane, lanes_used)
+    f, gx, gy, gz, g = lane[10], lane[11], lane[12], lane[13], lane[14]
+    count = 0  # the rays whose stretch holds a sign change: their refinements go on together
+    for q in range(waiting):
+        r, ka, kb, a, b = slot[q, S_RAY], slot[q, S_LANE_A], slot[q, S_LANE_B], record[q, RA], record[q, RB]
+        state[r, WAITING] = 0.0
+        if ka >= 0:
+            record[q, RFA], record[q, RGA] = f[ka], g[ka]
+            work[r, POINT] += 1.0
+        fa, ga, fb, gb = record[q, RFA], record[q, RGA], f[kb], g[kb]
+        work[r, POINT] += 1.0
+        state[r, LAST_T], state[r, LAST_F], state[r, LAST_G] = b, fb, gb
+        if fa == fa and finite(fb):  # fa may be ±inf: only its sign known (the cell before was culled)
+            if fa == 0.0:
+                if ka >= 0:
+                    _finish(r, HIT, a, gx[ka], gy[ka], gz[ka], state, out_t, out_g, out_status)
+                else:
+                    _, ax, ay, az, _ = at(surface, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], a, p)
+                    work[r, POINT] += 1.0
+                    _finish(r, HIT, a, ax, ay, az, state, out_t, out_g, out_status)
+                continue
+            if fb == 0.0:
+                _finish(r, HIT, b, gx[kb], gy[kb], gz[kb], state, out_t, out_g, out_status)
+                continue
+            if (fa < 0.0) != (fb < 0.0):  # rays.refine's start: from the end where |F| is smaller
+                record[q, RFB], record[q, RGB] = fb, gb
+                near_a = abs(fa) < abs(fb)
+                record[q, RC], record[q, RFC], record[q, RGC] = (a, fa, ga) if near_a else (b, fb, gb)
+                record[q, RCX], record[q, RCY], record[q, RCZ], record[q, REVALS] = 0.0, 0.0, 0.0, 0.0
+                refining[count] = q
+                count += 1
+                continue
+            if not near_zero(fb, gb, tol):
+                continue  # no root along [a, b]
+        # F undefined at an end, or within tol of zero at the cell's end (a double root may sit right there)
+        _ray(surface, slope, o, d, p, r, a, b, tol, state, queue_c[slot[q, S_CELL]], seg_a, seg_b, seg_c, seg_out,
+             budget, out_t, out_g, work, out_status)  # fmt: skip
+    # -- the refinements, an iterate of each in one packet: rays.refine's rules
+    for _ in range(REFINE_ITERS):
+        if count == 0:
+            return
+        for k in range(count):
+            q, r = refining[k], slot[refining[k], S_RAY]
+            gc = record[q, RGC]
+            t = record[q, RC] - record[q, RFC] / gc if gc != 0.0 else math.nan
+            if not (record[q, RA] < t < record[q, RB]):
+                t = 0.5 * (record[q, RA] + record[q, RB])
+            admit(lane, k, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], t)
+        sample(packet, p, lane, count)
+        going = 0
+        for k in range(count):
+            q, t, fn = refining[k], lane[6][k], f[k]
+            record[q, REVALS] += 1.0
+            stop = False
+            if not finite(fn):
+                record[q, RB] = t  # undefined inside the bracket: keep the half nearer the start of the ray
+            else:
+                moved = abs(t - record[q, RC])
+                shrank = abs(fn) <= 0.5 * abs(record[q, RFC])  # else the next iterate bisects
+                record[q, RC], record[q, RFC], record[q, RGC] = t, fn, g[k] if shrank else 0.0
+                record[q, RCX], record[q, RCY], record[q, RCZ] = gx[k], gy[k], gz[k]
+                if fn == 0.0:
+                    stop = True
+                else:
+                    if (fn < 0.0) == (record[q, RFA] < 0.0):
+                        record[q, RA], record[q, RFA] = t, fn
+                    else:
+                        record[q, RB], record[q, RFB] = t, fn
+                    stop = (moved < tol and shrank) or record[q, RB] - record[q, RA] < tol
+            if stop:
+                _refined(surface, o, d, p, slot[q, S_RAY], q, record, state, out_t, out_g, work, out_status)
+            else:
+                refining[going] = q
+                going += 1
+        count = going
+    for k in range(count):  # the iterations ran out: the best point so far, as rays.refine ends
+        q = refining[k]
+        _refined(surface, o, d, p, slot[q, S_RAY], q, record, state, out_t, out_g, work, out_status)
+
+
+@borrowing
+def _refined(surface, o, d, p, r, q, record, state, out_t, out_g, work, out_status):
+    """Ray r's refinement (record row q) is over: its hit at the best point, as rays.refine returns it."""
+    c, cx, cy, cz = record[q, RC], record[q, RCX], record[q, RCY], record[q, RCZ]
+    if record[q, REVALS] == 0.0 or not finite(record[q, RFC]):
+        c = record[q, RA]
+        _, cx, cy, cz, _ = at(surface, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], c, p)
+        work[r, POINT] += 1.0
+    work[r, POINT] += record[q, REVALS]
+    _finish(r, HIT, c, cx, cy, cz, state, out_t, out_g, out_status)
+
+
 @borrowing
 def _lipschitz_ray(surface, slope, o, d, p, r, a, b, tol, steep, sweep, state, choices, seg_a, seg_b, seg_c, seg_out,
                    budget, out_t, out_g, work, out_status):  # fmt: skip
@@ -444,7 +613,7 @@ def _lipschitz_ray(surface, slope, o, d, p, r, a, b, tol, steep, sweep, state, c
 # --- every tile, in parallel -------------------------------------------------------------------
 
 
-def _march_tiles(surface, value, slope, origins, directions, tiles, tile_rows, tile_cols, box, params, settings,
+def _march_tiles(surface, packet, value, slope, origins, directions, tiles, tile_rows, tile_cols, box, params, settings,
                  nchoices, share, budget, shape, t_out, grad_out, work_out, status_out, cells):  # fmt: skip
     """The tiles listed (indices into the grid of tile_rows × tile_cols tiles over the rays), in turn."""
     h, w = origins.shape[0], origins.shape[1]
@@ -463,8 +632,8 @@ def _march_tiles(surface, value, slope, origins, directions, tiles, tile_rows, t
                 r = (i - i0) * (j1 - j0) + (j - j0)
                 for c in range(3):
                     o[r, c], d[r, c] = origins[i, j, c], directions[i, j, c]
-        _tile(surface, value, slope, o, d, n, rows, box, params, tol, reach, nchoices, share, budget, shape, t, g,
-              work, status, cells[q], scratch)  # fmt: skip
+        _tile(surface, packet, value, slope, o, d, n, rows, box, params, tol, reach, nchoices, share, budget, shape, t,
+              g, work, status, cells[q], scratch)  # fmt: skip
         for i in range(i0, i1):
             for j in range(j0, j1):
                 r = (i - i0) * (j1 - j0) + (j - j0)
@@ -475,20 +644,25 @@ def _march_tiles(surface, value, slope, origins, directions, tiles, tile_rows, t
                     work_out[i, j, c] = work[r, c]
 
 
-def _signature():
+def _signature(packet=types.none):
     f8_3d, f8_2d, f8_1d, i8_1d = types.float64[:, :, ::1], types.float64[:, ::1], types.float64[::1], types.int64[::1]
     return types.void(
-        surface_type, value_type, slope_type, f8_3d, f8_3d, i8_1d, types.int64, types.int64, f8_1d, f8_1d, f8_1d,
-        types.int64, types.boolean, types.int64, f8_1d, f8_2d, f8_3d, f8_3d, types.int8[:, ::1], types.int64[:, :, ::1],
+        surface_type, packet, value_type, slope_type, f8_3d, f8_3d, i8_1d, types.int64, types.int64, f8_1d, f8_1d,
+        f8_1d, types.int64, types.boolean, types.int64, f8_1d, f8_2d, f8_3d, f8_3d, types.int8[:, ::1],
+        types.int64[:, :, ::1],
     )  # fmt: skip
 
 
 ENTRY = Entry("certified marcher", _march_tiles, _signature, estimate_s=35.0, parallel=False)
+# the same, with monotone cells' rays sampled in packets by F's packet kernel (fsurf.kernels.packet)
+PACKET_ENTRY = Entry(
+    "certified marcher in packets", _march_tiles, lambda: _signature(packet_type), estimate_s=40.0, parallel=False
+)
 
 
-def load() -> Callable:
-    """The parallel marcher, compiled (or loaded from numba's cache) on first use."""
-    return ENTRY.load()
+def load(packets: bool = False) -> Callable:
+    """The marcher (`packets`: the one that takes a packet kernel), compiled or loaded from numba's cache."""
+    return (PACKET_ENTRY if packets else ENTRY).load()
 
 
 def hierarchy() -> np.ndarray:
@@ -568,10 +742,13 @@ def march(
     settings: MarchSettings,
     progress: Callable[[float], None] | None = None,
     share: bool = True,
+    packet=None,
 ) -> Hits:
     """March rays shaped (H, W, 3) (an image: tiles of TOP × TOP) or (N, 3) (each ray alone).
 
-    `kernels` are the equation's pruned kernels (fsurf.kernels.pruned). A
+    `kernels` are the equation's pruned kernels (fsurf.kernels.pruned);
+    `packet`, where given, F's packet kernel (fsurf.kernels.packet), which
+    samples the rays of monotone cells together (the same hits to its rounding). A
     list of rays (supersamples, the polynomial solver's fallbacks) comes in an
     order that depends on who asks (a window, a selection of pixels), and a
     ray's answer depends on the cells it shared; so each of those rays is its
@@ -589,7 +766,7 @@ def march(
     searched length that shared cells proved empty) and `cells` (per level:
     CELL_FIGURES).
     """
-    entry = load()
+    entry = load(packet is not None)
     shape = origins.shape[:-1]
     grid = origins.ndim == 3
     o = np.ascontiguousarray(origins if grid else origins.reshape(-1, 1, 3), dtype=np.float64)
@@ -611,8 +788,8 @@ def march(
 
     def march_chunk(tiles):
         counts = np.zeros((len(tiles), len(LEVELS), 6), dtype=np.int64)
-        entry(surface, kernels.value, kernels.slope, o, d, tiles, tile_rows, tile_cols, box, p, s, kernels.choices,
-              share, depth_budget, shape_now, t, grad, work, status, counts)  # fmt: skip
+        entry(surface, packet, kernels.value, kernels.slope, o, d, tiles, tile_rows, tile_cols, box, p, s,
+              kernels.choices, share, depth_budget, shape_now, t, grad, work, status, counts)  # fmt: skip
         with cells_lock:
             cells[...] += counts.sum(axis=0)
 
@@ -628,7 +805,8 @@ def march(
     return hits
 
 
-def grid_march(surface, kernels, params, origins, directions, scene, window, progress=None, share=True) -> Hits:
+def grid_march(surface, kernels, params, origins, directions, scene, window, progress=None, share=True,
+               packet=None) -> Hits:  # fmt: skip
     """`march` for a grid of rays: the scene's pixel centres in `window` (x0, y0, x1, y1; None: all).
 
     Tiles are those of the whole image: a window's partial tiles are marched
@@ -643,12 +821,12 @@ def grid_march(surface, kernels, params, origins, directions, scene, window, pro
     ax0, ay0 = x0 - x0 % TOP, y0 - y0 % TOP
     ax1, ay1 = min(width, -(-x1 // TOP) * TOP), min(height, -(-y1 // TOP) * TOP)
     if (ax0, ay0, ax1, ay1) == (x0, y0, x1, y1):
-        return march(surface, kernels, params, origins, directions, bounds, settings, progress, share)
+        return march(surface, kernels, params, origins, directions, bounds, settings, progress, share, packet)
     all_o, all_d = cameras.rays(scene.camera, width, height, (0.5, 0.5), (ax0, ay0, ax1, ay1))
     crop = (slice(y0 - ay0, y1 - ay0), slice(x0 - ax0, x1 - ax0))
     if not (np.array_equal(all_o[crop], origins) and np.array_equal(all_d[crop], directions)):
-        return march(surface, kernels, params, origins, directions, bounds, settings, progress, share)
-    m = march(surface, kernels, params, all_o, all_d, bounds, settings, progress, share)
+        return march(surface, kernels, params, origins, directions, bounds, settings, progress, share, packet)
+    m = march(surface, kernels, params, all_o, all_d, bounds, settings, progress, share, packet)
     for name in ("t", "grad", "evals", "interval_evals", "shared_evals", "culled", "proof", "certified"):
         setattr(m, name, np.ascontiguousarray(getattr(m, name)[crop]))
     return m

@@ -3,7 +3,9 @@
 - `certified` (the default): never misses a first root. Interval bounds
   shared across the rays of frustum cells (fsurf.march.frustum) and per-ray
   proofs (fsurf.march.proven), with the pruned interval kernels
-  (fsurf.kernels.pruned).
+  (fsurf.kernels.pruned); the rays of cells where F is proven monotone are
+  sampled in packets by F's packet kernel where that is compiled already
+  (`packets.ready`; the same hits to rounding).
 - `certified` or `robust`, when F is a polynomial of low degree (and `set
   polynomial` is on): first the exact per-ray solver (fsurf.march.roots);
   rays it cannot trust go to the scene's marcher (certified: the never-miss
@@ -42,7 +44,7 @@ class Marcher:
     skipper: object | None = None  # the empty-space pre-pass's interval kernel (F alone)
     entries: tuple = ()  # the compiled entry points (fsurf.jitcache.Entry) its rays need
     note: str = ""  # what was left out and why, for the stats
-    packet: object | None = None  # robust in packets of rays: the packet kernel (fsurf.kernels.packet)
+    packet: object | None = None  # F's packet kernel (fsurf.kernels.packet): robust's rays, certified's monotone cells
 
     def march(
         self, origins: np.ndarray, directions: np.ndarray, progress: Callable[[float], None] | None = None, window=None
@@ -90,12 +92,14 @@ class Marcher:
         share = self.scene.switch("skip_empty")  # `set skip_empty=0`: no shared cells, every ray alone
         if origins.ndim == 3:
             return frustum.grid_march(
-                self.surface, self.interval, self.params, origins, directions, self.scene, window, progress, share
-            )
+                self.surface, self.interval, self.params, origins, directions, self.scene, window, progress, share,
+                self.packet,
+            )  # fmt: skip
         bounds, settings = self.scene.bounds, self.scene.march_settings()
         return frustum.march(
-            self.surface, self.interval, self.params, origins, directions, bounds, settings, progress, share
-        )
+            self.surface, self.interval, self.params, origins, directions, bounds, settings, progress, share,
+            self.packet,
+        )  # fmt: skip
 
 
 class _Fallback:
@@ -147,10 +151,17 @@ def choose(scene, expr, kernel) -> Marcher:
                 scene, kernel.surface, params, solver.reason, interval=pruned, polynomial=solver.surface,
                 entries=entries,
             )  # fmt: skip
-        from fsurf.march import frustum
+        from fsurf.march import frustum, packets
 
         pruned = compile_pruned(expr, names, text)
-        return Marcher(scene, kernel.surface, params, solver.reason, interval=pruned, entries=(frustum.ENTRY,))
+        # monotone cells in packets where F's packet kernel and that marcher are compiled: the same hits, to rounding
+        packet = packets.ready(expr, names, text, kernel, frustum.PACKET_ENTRY)
+        if packet is None:
+            return Marcher(scene, kernel.surface, params, solver.reason, interval=pruned, entries=(frustum.ENTRY,))
+        return Marcher(
+            scene, kernel.surface, params, solver.reason, interval=pruned, entries=(frustum.PACKET_ENTRY,),
+            packet=packet.kernel,
+        )  # fmt: skip
     if solver.surface is not None:
         from fsurf.march import roots
 

@@ -464,28 +464,44 @@ def pays(source: str, kernel=None) -> bool:
     return _PAYING.search(loop) is not None
 
 
-def ready(expr, parameters: tuple[str, ...], equation: str = "", kernel=None):
+def ready(expr, parameters: tuple[str, ...], equation: str = "", kernel=None, entry=None):
     """F's packet kernel (fsurf.kernels.packet.Packet) when the packet path can run now without compiling, else None.
 
     Ready means: the packet kernel is in memory or numba's disk cache, its
     loop vectorises (a loop of libm calls gains nothing over the point
-    kernel) and `pays`, and the packet marcher is compiled for this machine (`fsurf
-    warmup` compiles it, about 40 s once; it is never compiled behind a
-    render's back, as that would hold numba's compiler lock while the user
-    waits for a new equation's point kernel). Asking never waits for a
-    compile in progress (`compile_for_next_image`'s).
+    kernel) and `pays`, and the marcher that takes it (`entry`: this packet
+    marcher by default, or the certified one's packet form) is compiled for
+    this machine (`fsurf warmup` compiles it, about 40 s once; it is never
+    compiled behind a render's back, as that would hold numba's compiler lock
+    while the user waits for a new equation's point kernel). Asking never
+    waits for a compile in progress (`compile_for_next_image`'s).
     """
     if not enabled():
         return None
     from fsurf.kernels import packet as packet_kernels
 
-    if not ENTRY.cached() or not may_pay(expr):  # first: cheap, and generating the packet source is not (a cse of F)
+    if not (entry or ENTRY).cached() or _paying_source(expr, parameters, equation, kernel) is None:
         return None
-    parameters = tuple(parameters)
-    made = packet_kernels.generated(expr, parameters, equation)
-    if made.scalar_calls or not pays(made.source, kernel):
+    return packet_kernels.load_packet(expr, tuple(parameters), equation, compile=False)
+
+
+def _paying_source(expr, parameters, equation: str, kernel=None) -> str | None:
+    """F's packet source where marching in packets pays (`may_pay` first: generating the source is a cse of F)."""
+    if not may_pay(expr):
         return None
-    return packet_kernels.load_packet(expr, parameters, equation, compile=False)
+    from fsurf.kernels import packet as packet_kernels
+
+    made = packet_kernels.generated(expr, tuple(parameters), equation)
+    return None if made.scalar_calls or not pays(made.source, kernel) else made.source
+
+
+def plan_facts(expr, parameters, equation: str, kernel=None) -> dict | None:
+    """What a render plan keeps of F's packet kernel (its cache name, for fsurf.kernels.plan.load_packet), where
+    marching in packets pays; else None. Whether it is compiled is asked when the plan is read."""
+    from fsurf.kernels.cache import digest
+
+    source = _paying_source(expr, parameters, equation, kernel)
+    return None if source is None else {"digest": digest(source)}
 
 
 def compile_for_next_image(scene) -> bool:
@@ -495,22 +511,27 @@ def compile_for_next_image(scene) -> bool:
     ray at a time with the point kernel (nothing was compiled for it beyond
     what it needed), and the next image of the same equation (a new view, a
     new parameter value) marches in packets once the kernel is ready, to the
-    same pixels within tol. Nothing starts when FSURF_PACKETS=0, for other
-    methods, when the loop would not vectorise, or when the packet marcher
-    itself is not compiled for this machine yet (`fsurf warmup`).
+    same pixels within tol (robust in this packet marcher, certified in its
+    marcher's packet form). Nothing starts when FSURF_PACKETS=0, for the
+    other methods, when the loop would not vectorise, or when the marcher
+    that takes it is not compiled for this machine yet (`fsurf warmup`).
     """
-    if not enabled() or scene.method != "robust" or not ENTRY.cached():
+    if not enabled() or scene.method not in ("robust", "certified"):
+        return False
+    if scene.method == "certified":
+        from fsurf.march import frustum
+
+        entry = frustum.PACKET_ENTRY
+    else:
+        entry = ENTRY
+    if not entry.cached():
         return False
     from fsurf.fourier.spec import resolve_boxes
     from fsurf.kernels import packet as packet_kernels
 
     equation = scene.equation
     expr = resolve_boxes(equation.expr, scene.bounds)
-    if not may_pay(expr):
+    if _paying_source(expr, equation.parameters, equation.text) is None:
         return False
-    parameters = tuple(equation.parameters)
-    made = packet_kernels.generated(expr, parameters, equation.text)
-    if made.scalar_calls or not pays(made.source):
-        return False
-    packet_kernels.compile_in_background(expr, parameters, equation.text)
+    packet_kernels.compile_in_background(expr, tuple(equation.parameters), equation.text)
     return True

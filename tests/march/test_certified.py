@@ -128,10 +128,10 @@ def test_ctrl_c_during_a_threaded_march_stops_every_thread(monkeypatch):
     compiled = frustum.load()
 
     def counted(*args):
-        marched.append(len(args[5]))  # the chunk's tiles
+        marched.append(len(args[6]))  # the chunk's tiles
         return compiled(*args)
 
-    monkeypatch.setattr(frustum, "load", lambda: counted)
+    monkeypatch.setattr(frustum, "load", lambda packets=False: counted)
 
     def progress(fraction):
         calls.append(fraction)
