@@ -21,7 +21,11 @@ are slivers thinner than the reference's step.
 Methods: `robust`; `old certified`, the per-ray interval bisection marcher
 the default replaced (bench/baselines/bisection.py, run directly on the
 rays); `certified`, the default (fsurf.frustum; polynomials first go to the
-exact solver, its fallback rays to the frustum marcher). Times are the
+exact solver, its fallback rays to the frustum marcher), one ray at a time;
+`certified packets`, the same with the rays of monotone cells sampled
+together by F's packet kernel (compiled first: a render uses it once it and
+the marcher's packet form are compiled). Every other row runs with
+FSURF_PACKETS=0, so that it means one ray at a time. Times are the
 median march seconds of `--repeats` renders timed in turns after a warm-up.
 Old certified on the nonic (minutes a frame) runs only with `--slow`.
 `--threads` (and the part's second table): the lattice in a sphere marched
@@ -31,6 +35,8 @@ on 1 thread and on 2 (numba.set_num_threads), in turns, and the ratio.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import math
 import os
 import statistics
@@ -299,9 +305,45 @@ def compare(scene: Scene, pixels: int, repeats: int, methods) -> tuple[list[Row]
     return list(rows.values()), info
 
 
-def _timed_render(scene, pixels, method):
+@contextlib.contextmanager
+def _packets(on: bool):
+    """FSURF_PACKETS as a row asks: on for `... packets`, off (one ray at a time) for every other row."""
+    before = os.environ.get("FSURF_PACKETS")
+    os.environ["FSURF_PACKETS"] = "1" if on else "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("FSURF_PACKETS", None)
+        else:
+            os.environ["FSURF_PACKETS"] = before
+
+
+def compile_packets(equation: str, bounds) -> None:
+    """F's packet kernel and the certified marcher's packet form, compiled (or loaded), so renders use them."""
+    from fsurf.fourier.spec import resolve_boxes
+    from fsurf.kernels import packet
+    from fsurf.march import frustum
+    from fsurf.scene import scene_from_text
+
+    scene = scene_from_text(f"{equation}\nbounds {bounds[0]}:{bounds[1]}")
+    eq = scene.equation
+    packet.load_packet(resolve_boxes(eq.expr, scene.bounds), eq.parameters, eq.text)
+    frustum.PACKET_ENTRY.load()
+
+
+def render_as(method: str, render):
+    """render(method=..., settings=...) as a row names it: `certified p0` (`set polynomial=0`), `certified
+    packets` (the packet kernel, compiled by the caller: `compile_packets`), else the method alone."""
     name, _, switch = method.partition(" ")
-    r = scene.render(pixels, method=name, settings={"polynomial": 0} if switch == "p0" else {})
+    with _packets(switch == "packets"):
+        return render(method=name, settings={"polynomial": 0} if switch == "p0" else {})
+
+
+def _timed_render(scene, pixels, method):
+    if method.endswith(" packets"):
+        compile_packets(scene.equation, scene.bounds)
+    r = render_as(method, functools.partial(scene.render, pixels))
     s = r.stats
     return (
         r.depth,
@@ -380,6 +422,8 @@ def notes(pixels: int, repeats: int, infos: dict, methods=METHODS_NAMED) -> list
         "old certified": "old certified: the per-ray interval bisection marcher the default replaced "
         "(bench/baselines/bisection.py)",
         "p0": "p0: `set polynomial=0` (marched, not solved)",
+        "packets": "packets: the certified marcher with the rays of monotone cells sampled together by F's packet "
+        "kernel; every other row one ray at a time (FSURF_PACKETS=0)",
         "certified": "unproven: pixels the certified marcher answered by dense stepping when a proof ran out of "
         "work (counted, never a silent miss)",
     }
@@ -438,7 +482,7 @@ TIMED = {
 }
 
 
-def timing(repeats: int = 3, methods=("robust", "certified")) -> str:
+def timing(repeats: int = 3, methods=("robust", "certified", "certified packets")) -> str:
     """The issue's timed scenes at its sizes, each method in turns after a warm-up, on 2 threads then 1:
     medians of march and march + shade seconds (no reference: at these sizes it takes minutes)."""
     import numba
@@ -449,11 +493,14 @@ def timing(repeats: int = 3, methods=("robust", "certified")) -> str:
         for threads in sorted({most, 1}, reverse=True):
             numba.set_num_threads(threads)
             times = {m: [] for m in methods}
+            if any(m.endswith(" packets") for m in methods):
+                compile_packets(text, view["bounds"])
+            render = functools.partial(fsurf.render, text, **view)
             for m in methods:
-                fsurf.render(text, method=m, **view)  # warm-up
+                render_as(m, render)  # warm-up
             for k in range(repeats):
                 for m in methods if k % 2 else tuple(reversed(methods)):
-                    s = fsurf.render(text, method=m, **view).stats
+                    s = render_as(m, render).stats
                     times[m].append((s["march_s"], s["march_s"] + s["shade_s"]))
             for m, v in times.items():
                 march = statistics.median(x[0] for x in v)
@@ -503,7 +550,7 @@ def thread_scaling(pixels: int, repeats: int, methods=("robust", "certified"), s
 SIZE, QUICK_SIZE = 128, 32
 REPEATS, QUICK_REPEATS = 3, 1
 SCALING_SIZE = 256
-METHODS = ("robust", "robust p0", "old certified", "certified", "certified p0")
+METHODS = ("robust", "robust p0", "old certified", "certified", "certified packets", "certified p0")
 QUICK_METHODS = ("robust", "certified")
 QUICK_SCENES = ("lattice in a sphere (30x)", "sphere minus 3 cylinders")
 SLOW = frozenset({("Vielesing nonic", "old certified")})  # over a minute a frame at 128²: standalone runs only

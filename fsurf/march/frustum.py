@@ -188,6 +188,7 @@ def _scratch(rays, nchoices):
         np.empty((rays, RECORD)),  # its rays' stretches and refinements
         np.empty(rays, dtype=np.int64),  # those still refining
         np.zeros((rays, nchoices), dtype=np.int8),  # the choices of their cells
+        np.empty(rays, dtype=np.int64),  # the rays still searching in a cell (`_searching`)
     )
 
 
@@ -199,7 +200,7 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
     cols = n // rows
     mono_rays, leaf_rays, aspect, sweep = shape[0], shape[1], shape[2], int(shape[3])
     state, rect, kids, bounds, cell_k, cell_a, cell_b, cell_c, out_c = scratch[:9]
-    seg_a, seg_b, seg_c, seg_out, lo, hi, lane, slot, record, refining, queue_c = scratch[9:]
+    seg_a, seg_b, seg_c, seg_out, lo, hi, lane, slot, record, refining, queue_c, live = scratch[9:]
     packing = packet is not None  # monotone cells' rays wait to be sampled in packets (`_wait`), else one at a time
     waiting, lanes_used, queued_cells = 0, 0, 0  # the packet queue: its rays, their points, their cells
     lo_all, hi_all = math.inf, -math.inf
@@ -227,23 +228,21 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
         k, ta, tb = cell_k[top], cell_a[top], cell_b[top]
         i0, i1, j0, j1 = rect[k, 0], rect[k, 1], rect[k, 2], rect[k, 3]
         # -- the rays still searching in this cell, and the part of [ta, tb] they cover
-        active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb)
+        active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb, live)
         if queued:  # one of them waits in the packet queue, for a nearer stretch: those answers first
             _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget, out_t,
                    out_g, work, out_status, lane, slot, record, refining, waiting, lanes_used)  # fmt: skip
             waiting, lanes_used, queued_cells = 0, 0, 0
-            active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb)
+            active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb, live)
         if active == 0:
             continue
         ta, tb = lo_t, hi_t
         if not share:
-            for i in range(i0, i1):
-                for j in range(j0, j1):
-                    r = i * cols + j
-                    if state[r, DONE] == 0.0 and state[r, T0] <= tb and state[r, T1] >= ta:
-                        a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
-                        _ray(surface, slope, o, d, p, r, a, b, tol, state, cell_c[top], seg_a, seg_b, seg_c,
-                             seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
+            for q in range(active):
+                r = live[q]
+                a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
+                _ray(surface, slope, o, d, p, r, a, b, tol, state, cell_c[top], seg_a, seg_b, seg_c,
+                     seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
             continue
         # -- the cell's bounds, shared by its rays
         if not _cell_box(bounds, k, ta, tb, box, lo, hi):
@@ -279,27 +278,26 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
                 waiting, lanes_used, queued_cells = 0, 0, 0
             copy_row(queue_c, queued_cells, out_c)
             queued_cells += 1
-        for i in range(i0, i1):
-            for j in range(j0, j1):
-                r = i * cols + j
-                if state[r, DONE] == 0.0 and state[r, T0] <= tb and state[r, T1] >= ta:
-                    work[r, SHARED] += 1.0 / active
-                    a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
-                    if culled:
-                        work[r, CULLED] += b - a
-                        # F has the cell's sign at b (where it is defined): the next cell need not evaluate it
-                        known = flo > 0.0 or fhi < 0.0
-                        state[r, LAST_T] = b if known else math.nan
-                        state[r, LAST_F], state[r, LAST_G] = math.copysign(math.inf, flo), math.nan
-                    elif mono and packing:
-                        waiting, lanes_used = _wait(o, d, r, a, b, state, lane, slot, record, waiting, lanes_used,
-                                                    queued_cells - 1)  # fmt: skip
-                    elif mono:
-                        _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, out_c, seg_a, seg_b, seg_c,
-                                      seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
-                    elif leaf:
-                        _lipschitz_ray(surface, slope, o, d, p, r, a, b, tol, steep, sweep, state, out_c, seg_a,
-                                       seg_b, seg_c, seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
+        shared = 1.0 / active  # each searching ray's share of the cell's interval evaluation
+        for q in range(active):
+            r = live[q]
+            work[r, SHARED] += shared
+            a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
+            if culled:
+                work[r, CULLED] += b - a
+                # F has the cell's sign at b (where it is defined): the next cell need not evaluate it
+                known = flo > 0.0 or fhi < 0.0
+                state[r, LAST_T] = b if known else math.nan
+                state[r, LAST_F], state[r, LAST_G] = math.copysign(math.inf, flo), math.nan
+            elif mono and packing:
+                waiting, lanes_used = _wait(o, d, r, a, b, state, lane, slot, record, waiting, lanes_used,
+                                            queued_cells - 1)  # fmt: skip
+            elif mono:
+                _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, out_c, seg_a, seg_b, seg_c,
+                              seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
+            elif leaf:
+                _lipschitz_ray(surface, slope, o, d, p, r, a, b, tol, steep, sweep, state, out_c, seg_a,
+                               seg_b, seg_c, seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
         if culled or mono or leaf:
             cells[level, CULLED_CELLS if culled else (MONOTONE_CELLS if mono else LEAF_CELLS)] += 1
             continue
@@ -307,13 +305,11 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
         # -- cut the cell: in depth while it is deeper than wide, else into its sub-tiles
         if top + 8 > CELL_STACK:
             # (a stack this deep needs a tile far larger than TOP²): its rays go on alone, which is always safe
-            for i in range(i0, i1):
-                for j in range(j0, j1):
-                    r = i * cols + j
-                    if state[r, DONE] == 0.0 and state[r, T0] <= tb and state[r, T1] >= ta:
-                        a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
-                        _ray(surface, slope, o, d, p, r, a, b, tol, state, out_c, seg_a, seg_b, seg_c, seg_out,
-                             budget, out_t, out_g, work, out_status)  # fmt: skip
+            for q in range(active):
+                r = live[q]
+                a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
+                _ray(surface, slope, o, d, p, r, a, b, tol, state, out_c, seg_a, seg_b, seg_c, seg_out,
+                     budget, out_t, out_g, work, out_status)  # fmt: skip
             continue
         if deep or kids[k, 1] == 0:
             m = 0.5 * (ta + tb)
@@ -409,14 +405,15 @@ def _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, 
 
 
 @_jit(inline="always")
-def _searching(state, i0, i1, j0, j1, cols, ta, tb):
-    """Of a cell's rays, how many still search in [ta, tb], the part of it they cover, and whether one of them
-    waits in the packet queue."""
+def _searching(state, i0, i1, j0, j1, cols, ta, tb, live):
+    """Of a cell's rays, how many still search in [ta, tb] (listed in `live`), the part of it they cover, and
+    whether one of them waits in the packet queue."""
     active, lo_t, hi_t, queued = 0, math.inf, -math.inf, False
     for i in range(i0, i1):
         for j in range(j0, j1):
             r = i * cols + j
             if state[r, DONE] == 0.0 and state[r, T0] <= tb and state[r, T1] >= ta:
+                live[active] = r
                 active += 1
                 lo_t, hi_t = min(lo_t, max(ta, state[r, T0])), max(hi_t, min(tb, state[r, T1]))
                 queued = queued or state[r, WAITING] != 0.0
@@ -494,7 +491,8 @@ def _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, s
         # F undefined at an end, or within tol of zero at the cell's end (a double root may sit right there)
         _ray(surface, slope, o, d, p, r, a, b, tol, state, queue_c[slot[q, S_CELL]], seg_a, seg_b, seg_c, seg_out,
              budget, out_t, out_g, work, out_status)  # fmt: skip
-    # -- the refinements, an iterate of each in one packet: rays.refine's rules
+    # -- the refinements, an iterate of each in one packet: rays.refine's rules (the points formed as `at` forms them)
+    ts, xs, ys, zs = lane[6], lane[7], lane[8], lane[9]
     for _ in range(REFINE_ITERS):
         if count == 0:
             return
@@ -504,11 +502,11 @@ def _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, s
             t = record[q, RC] - record[q, RFC] / gc if gc != 0.0 else math.nan
             if not (record[q, RA] < t < record[q, RB]):
                 t = 0.5 * (record[q, RA] + record[q, RB])
-            admit(lane, k, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], t)
-        sample(packet, p, lane, count)
+            ts[k], xs[k], ys[k], zs[k] = t, o[r, 0] + t * d[r, 0], o[r, 1] + t * d[r, 1], o[r, 2] + t * d[r, 2]
+        packet(xs[:count], ys[:count], zs[:count], p, f[:count], gx[:count], gy[:count], gz[:count])
         going = 0
         for k in range(count):
-            q, t, fn = refining[k], lane[6][k], f[k]
+            q, t, fn = refining[k], ts[k], f[k]
             record[q, REVALS] += 1.0
             stop = False
             if not finite(fn):
@@ -516,7 +514,9 @@ def _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, s
             else:
                 moved = abs(t - record[q, RC])
                 shrank = abs(fn) <= 0.5 * abs(record[q, RFC])  # else the next iterate bisects
-                record[q, RC], record[q, RFC], record[q, RGC] = t, fn, g[k] if shrank else 0.0
+                r = slot[q, S_RAY]
+                gn = gx[k] * d[r, 0] + gy[k] * d[r, 1] + gz[k] * d[r, 2] if shrank else 0.0
+                record[q, RC], record[q, RFC], record[q, RGC] = t, fn, gn
                 record[q, RCX], record[q, RCY], record[q, RCZ] = gx[k], gy[k], gz[k]
                 if fn == 0.0:
                     stop = True

@@ -124,11 +124,12 @@ def test_ctrl_c_during_a_threaded_march_stops_every_thread(monkeypatch):
     expr = scene.equation.expr
     kernel = compile_surface(expr)
     origins, directions = cameras.rays(scene.camera, 128, 128, (0.5, 0.5), None)
-    calls, marched = [], []
+    calls, started_after = [], []
     compiled = frustum.load()
 
     def counted(*args):
-        marched.append(len(args[6]))  # the chunk's tiles
+        if calls:  # a chunk begun after Ctrl-C
+            started_after.append(len(args[6]))
         return compiled(*args)
 
     monkeypatch.setattr(frustum, "load", lambda packets=False: counted)
@@ -145,6 +146,6 @@ def test_ctrl_c_during_a_threaded_march_stops_every_thread(monkeypatch):
             scene.bounds, scene.march_settings(), progress,
         )  # fmt: skip
     assert calls == calls[:1]
-    tiles = (128 // frustum.TOP) ** 2
-    assert sum(marched) < tiles / 2, f"{sum(marched)} of {tiles} tiles marched after Ctrl-C"
+    # between the interrupt and the stop it sets, a thread may have taken one more chunk; none takes another
+    assert len(started_after) < numba.get_num_threads(), f"{len(started_after)} chunks begun after Ctrl-C"
     assert not [t for t in threading.enumerate() if t.name.startswith("fsurf-march")]
