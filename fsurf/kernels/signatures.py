@@ -42,3 +42,39 @@ def runtime_array(parameters: tuple[str, ...], values: dict[str, float], blocks:
         return np.array(scalars or [0.0], dtype=np.float64)
     offsets = len(scalars) + len(blocks) + np.cumsum([0] + [len(b) for b in blocks[:-1]])
     return np.concatenate([np.array(scalars, dtype=np.float64), offsets.astype(np.float64), *blocks])
+
+
+class FunctionPointer:
+    """A compiled kernel as a first-class function argument, its numba type and machine address found once.
+
+    Handed a dispatcher where a compiled function takes a FunctionType, numba
+    converts it on every call, in Python: about 50 µs a kernel, and the
+    certified marcher makes a hundred calls an image, each with three or four
+    kernels, all holding the GIL. numba reads this object's `_numba_type_`
+    and `__wrapper_address__` (the kernel's C wrapper, the address its own
+    conversion finds) as they are, for the same call.
+    """
+
+    def __init__(self, dispatcher, function_type: types.FunctionType):
+        compiled = dispatcher.overloads[function_type.signature.args]
+        self._address = compiled.library.get_pointer_to_function(compiled.fndesc.llvm_cfunc_wrapper_name)
+        self._numba_type_ = function_type
+        self.dispatcher = dispatcher  # holds the machine code the address points into
+
+    def __wrapper_address__(self) -> int:
+        return self._address
+
+    def signature(self):
+        return self._numba_type_.signature
+
+
+def pointer(function, function_type: types.FunctionType):
+    """`function` (a dispatcher compiled for `function_type`'s signature) as a FunctionPointer; None stays None,
+    and anything numba cannot address that way is handed on as it is (numba converts it, slowly)."""
+    if function is None or isinstance(function, FunctionPointer):
+        return function
+    try:
+        made = FunctionPointer(function, function_type)
+    except (AttributeError, KeyError, TypeError):
+        return function
+    return made if made._address else function

@@ -51,7 +51,7 @@ from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.inclusion import fdown as down
 from fsurf.kernels.inclusion import fup as up
 from fsurf.kernels.pruned import slope_type, value_type
-from fsurf.kernels.signatures import packet_type, surface_type
+from fsurf.kernels.signatures import packet_type, pointer, surface_type
 from fsurf.march import proven
 from fsurf.march.lanes import admit, lanes, sample
 from fsurf.march.proven import HIT, STACK, TOUCH, UNPROVEN_EMPTY, UNPROVEN_HIT, monotone, near_zero
@@ -785,10 +785,13 @@ def march(
     chunks = [np.arange(start, min(count, start + chunk), dtype=np.int64) for start in range(0, count, chunk)]
     shape_now, depth_budget = hierarchy(), budget(settings)
     cells_lock = threading.Lock()
+    # the kernels typed and addressed once, not converted by numba at each of the calls (fsurf.kernels.signatures)
+    surface, packet = pointer(surface, surface_type), pointer(packet, packet_type)
+    value, slope = pointer(kernels.value, value_type), pointer(kernels.slope, slope_type)
 
     def march_chunk(tiles):
         counts = np.zeros((len(tiles), len(LEVELS), 6), dtype=np.int64)
-        entry(surface, packet, kernels.value, kernels.slope, o, d, tiles, tile_rows, tile_cols, box, p, s,
+        entry(surface, packet, value, slope, o, d, tiles, tile_rows, tile_cols, box, p, s,
               kernels.choices, share, depth_budget, shape_now, t, grad, work, status, counts)  # fmt: skip
         with cells_lock:
             cells[...] += counts.sum(axis=0)

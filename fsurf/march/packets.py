@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit, prange, types
 
 from fsurf.jitcache import Entry, borrowing
-from fsurf.kernels.signatures import packet_type, surface_type
+from fsurf.kernels.signatures import packet_type, pointer, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
 from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, clip, copy_row, finite, fixed_arguments
 from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge, turned_twice
@@ -418,6 +418,7 @@ def march(
     box, p, s = fixed_arguments(bounds, params, settings)
     starts, ends = rays.spans(span)
     o, d = rays.origins, rays.directions
+    surface, packet = pointer(surface, surface_type), pointer(packet, packet_type)  # typed once, not at each call
     previous = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(CHUNK_BLOCKS)
     try:

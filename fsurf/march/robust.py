@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit, prange, types
 
 from fsurf.jitcache import Entry, borrowing
-from fsurf.kernels.signatures import surface_type
+from fsurf.kernels.signatures import pointer, surface_type
 from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments, refine
 
 OVERSHOOT = 1.05  # Newton steps go 5% past the predicted root, so they cross it rather than creep up
@@ -369,6 +369,7 @@ def march(
     box, p, s = fixed_arguments(bounds, params, settings)
     starts, ends = rays.spans(span)
     o, d = rays.origins, rays.directions
+    surface = pointer(surface, surface_type)  # typed once, not converted by numba at each call
     for c in rays.chunks(progress):
         entry(surface, o[c], d[c], starts[c], ends[c], box, p, s, t[c], grad[c], evals[c], exhausted[c])
     return rays.hits(t, grad, evals, exhausted)

@@ -32,7 +32,7 @@ from numba import prange, types
 
 from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.polynomial import ROUNDING, PolynomialSurface
-from fsurf.kernels.signatures import along_type, surface_type
+from fsurf.kernels.signatures import along_type, pointer, surface_type
 from fsurf.march import robust
 from fsurf.march.rays import Hits, MarchSettings, RayBatch, at, clip, finite, fixed_arguments
 
@@ -329,9 +329,11 @@ def march(
     bern = solver.bernstein_matrix()
     rounding = solver.rounding()
     o, d = rays.origins, rays.directions
+    along = pointer(solver.along_ray, along_type)  # the kernels typed once, not converted by numba at each call
+    point = pointer(surface, surface_type)
     for c in rays.chunks(progress, share=0.95):  # the fallback march takes the rest
         entry(
-            surface, solver.along_ray, solver.degree, bern, rounding, o[c], d[c], box, p, s,
+            point, along, solver.degree, bern, rounding, o[c], d[c], box, p, s,
             t[c], grad[c], evals[c], fell[c],
         )  # fmt: skip
     exhausted = np.zeros(rays.n, dtype=np.bool_)  # a solved ray is a proven answer
