@@ -292,23 +292,30 @@ def candidate_blocks(prep: Prepared, block: int) -> np.ndarray:
 
 def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
     """The vertices and faces a block of cells owns (see fsurf.mesh.cells)."""
+    from fsurf.kernels.signatures import interval_type, packet_type, pointer, surface_type
     from fsurf.mesh import cells as meshcells
     from fsurf.mesh import table as meshtable
 
     _, sample, vertices, faces, fans = meshcells.load()
     use_packet = prep.packet is not None
-    packet = prep.packet if use_packet else meshcells.no_packet()
+    # the kernels typed and addressed once for the block's calls, not converted by numba at each
+    packet = pointer(prep.packet if use_packet else meshcells.no_packet(), packet_type)
+    surface, interval, slope = (
+        pointer(prep.surface, surface_type),
+        pointer(prep.interval, interval_type),
+        pointer(prep.slope, interval_type),
+    )
     components, component_of, arcs = meshtable.cell_tables()
     partner, arc = meshtable.face_tables()
     grid, n = prep.grid.array(), np.append(prep.grid.n(), block)
     b0 = np.asarray(origin, dtype=np.int64)
     base = b0 - 1
     r0, r1 = np.maximum(base, 0), np.minimum(b0 + block, n[:3])
-    leaves = meshcells.candidates(prep.interval, prep.params, grid, n, r0, r1, block, LEAF, prep.slope)
+    leaves = meshcells.candidates(interval, prep.params, grid, n, r0, r1, block, LEAF, slope)
     cells = (leaves[:, None, :] + meshcells.offsets(LEAF)[None]).reshape(-1, 3)
     cells = np.ascontiguousarray(cells[np.all((cells >= r0) & (cells < r1), axis=1)])
     size = block + 2
-    values, gradients, _ = sample(prep.surface, packet, use_packet, prep.params, grid, n, base, cells, size)
+    values, gradients, _ = sample(surface, packet, use_packet, prep.params, grid, n, base, cells, size)
     mask = np.zeros((size, size, size), dtype=np.uint8)
     local = cells - base
     mask[local[:, 0], local[:, 1], local[:, 2]] = 1
@@ -318,18 +325,18 @@ def mesh_block(prep: Prepared, origin, block: int) -> BlockResult:
         from fsurf.mesh import unseen as meshunseen
 
         flags = meshunseen.load()(
-            prep.surface, prep.interval, prep.slope, prep.params, grid, n, base, values, cells, owned, meshunseen.DEPTH
+            surface, interval, slope, prep.params, grid, n, base, values, cells, owned, meshunseen.DEPTH
         )
         unseen_cells = np.ascontiguousarray(cells[flags != 0])
         unseen = int(unseen_cells.shape[0])
     keys, positions, normals, projected = vertices(
-        prep.surface, packet, use_packet, prep.params, grid, n, base, values, gradients, cells, owned, components,
+        surface, packet, use_packet, prep.params, grid, n, base, values, gradients, cells, owned, components,
         component_of, prep.tol,
     )  # fmt: skip
     quads, tube, edges, dropped = faces(values, base, n, cells, owned, mask, component_of, arcs)
     keep = dropped == 0
     triangles, extra_keys, extra_positions, extra_normals = fans(
-        prep.surface, prep.params, grid, n, base, values, quads, (tube & keep).astype(np.uint8), edges, arcs,
+        surface, prep.params, grid, n, base, values, quads, (tube & keep).astype(np.uint8), edges, arcs,
         partner, arc, prep.tol,
     )  # fmt: skip
     plain = keep & (tube == 0)

@@ -44,7 +44,7 @@ from numba import njit, types
 
 from fsurf.jitcache import borrowing, compiled_modules
 from fsurf.kernels.inclusion import fdown, fup, imul
-from fsurf.kernels.signatures import interval_type, packet_signature, packet_type, surface_type
+from fsurf.kernels.signatures import interval_type, packet_signature, packet_type, pointer, surface_type
 
 EIG_CUT = 0.02  # QEF eigenvalues below this share of the largest are dropped (flat directions)
 MARGIN = 1e-7  # QEF points stay this share of a cell inside it, so two cells' vertices never coincide
@@ -222,6 +222,7 @@ def candidates(interval, params, grid, n, r0, r1, size, stop, slope=None):
     level by level (an octree, breadth first).
     """
     level = load()[0]
+    interval, slope = pointer(interval, interval_type), pointer(slope, interval_type)  # typed once, not per call
     r0, r1 = np.asarray(r0, dtype=np.int64), np.asarray(r1, dtype=np.int64)
     starts = (r0 // size) * size
     axes = [np.arange(starts[a], r1[a], size, dtype=np.int64) for a in range(3)]
