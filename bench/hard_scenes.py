@@ -423,7 +423,8 @@ def notes(pixels: int, repeats: int, infos: dict, methods=METHODS_NAMED) -> list
         "(bench/baselines/bisection.py)",
         "p0": "p0: `set polynomial=0` (marched, not solved)",
         "packets": "packets: the certified marcher with the rays of monotone cells sampled together by F's packet "
-        "kernel; every other row one ray at a time (FSURF_PACKETS=0)",
+        "kernel where that pays (not for a polynomial: the exact solver takes it, as in the certified row); every "
+        "other row one ray at a time (FSURF_PACKETS=0)",
         "certified": "unproven: pixels the certified marcher answered by dense stepping when a proof ran out of "
         "work (counted, never a silent miss)",
     }
