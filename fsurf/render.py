@@ -228,8 +228,10 @@ def render_scene(
     `window` (x0, y0, x1, y1) renders only that part of the image (a tile): its
     pixels equal the same pixels of the whole render.
     """
+    from fsurf.memory import keep_freed_pages
     from fsurf.shade import edge_pixels, heat, shade
 
+    keep_freed_pages()  # the next render's arrays reuse this one's pages (once a process)
     scene.check()
     if window is not None:
         x0, y0, x1, y1 = (int(v) for v in window)

@@ -405,6 +405,9 @@ def mesh(
     smaller than asked; the stats say each try (`tried`: the finest cell as a resolution, the unseen
     cells left) and the lattice's cells per axis.
     """
+    from fsurf.memory import keep_freed_pages
+
+    keep_freed_pages()  # a block's arrays reuse the last one's pages (once a process)
     out, hidden, grid = _mesh_once(
         source, bounds, resolution, cap, env, workers, scheduler, progress, block, packet, refine
     )
