@@ -17,12 +17,14 @@ d = (H/2) / tan(fov/2) between the image plane and the eye.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from fsurf.errors import FsurfError
+from fsurf.jitcache import Entry
 
 
 @dataclass(frozen=True)
@@ -202,23 +204,35 @@ def rays(camera: Camera, width: int, height: int, jitter: tuple[float, float] = 
     x0, y0, x1, y1 = window or (0, 0, width, height)
     u = np.arange(x0, x1, dtype=np.float64) + jitter[1] - width / 2
     v = height / 2 - (np.arange(y0, y1, dtype=np.float64) + jitter[0])
-    # NumPy's `u[None, :, None] * right + v[:, None, None] * up + focal * forward`, divided by its
-    # np.linalg.norm along the last axis, bit for bit, an axis at a time: contiguous (H, W) planes and no
-    # (H, W, 3) temporaries, 2.4 ms against 6-10 at 256² (fsurf view renders a preview per frame)
+    # each ray u·right + v·up + focal·forward, normalised: in one compiled pass (`_fill_rays`)
     ahead = focal * forward
-    planes = []
-    for k in range(3):
-        plane = u[None, :] * right[k] + v[:, None] * up[k]
-        plane += ahead[k]
-        planes.append(plane)
-    x, y, z = planes
-    length = x * x
-    length += y * y
-    length += z * z
-    np.sqrt(length, out=length)
     d = np.empty((len(v), len(u), 3))
-    for k in range(3):
-        np.divide(planes[k], length, out=d[..., k])
     origins = np.empty_like(d)
-    origins[...] = eye
+    vector = functools.partial(np.ascontiguousarray, dtype=np.float64)
+    ENTRY.load()(vector(eye), vector(right), vector(up), vector(ahead), u, v, origins, d)
     return origins, d
+
+
+def _fill_rays(eye, right, up, ahead, u, v, origins, directions):
+    """The rays through (u[j], v[i]) in one compiled pass: NumPy's `u[None, :, None] * right + v[:, None, None] *
+    up + ahead`, divided by its norm along the last axis, operation for operation (so bit for bit), with none of
+    its (H, W) temporaries: at 500² 2.1 ms where NumPy took 4.9 (with a render's pages kept, fsurf.memory), in
+    a render's serial part."""
+    for i in range(v.shape[0]):
+        for j in range(u.shape[0]):
+            x = (u[j] * right[0] + v[i] * up[0]) + ahead[0]
+            y = (u[j] * right[1] + v[i] * up[1]) + ahead[1]
+            z = (u[j] * right[2] + v[i] * up[2]) + ahead[2]
+            length = math.sqrt((x * x + y * y) + z * z)
+            directions[i, j, 0], directions[i, j, 1], directions[i, j, 2] = x / length, y / length, z / length
+            origins[i, j, 0], origins[i, j, 1], origins[i, j, 2] = eye[0], eye[1], eye[2]
+
+
+def _signature():
+    from numba import types
+
+    vector, grid = types.float64[::1], types.float64[:, :, ::1]
+    return types.void(vector, vector, vector, vector, vector, vector, grid, grid)
+
+
+ENTRY = Entry("camera rays", _fill_rays, _signature, estimate_s=0.5, parallel=False)

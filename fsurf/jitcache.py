@@ -59,6 +59,7 @@ COMPILED_MODULES = (
     "mesh/join.py",
     "mesh/distance.py",
     "shade.py",
+    "camera.py",
     "app/sampling.py",
 )  # every module with compiled code (tests/test_jitcache.py finds them): a change to any recompiles all
 

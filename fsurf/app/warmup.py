@@ -34,6 +34,7 @@ ENTRY_MODULES = (
     "fsurf.mesh.join",
     "fsurf.mesh.distance",
     "fsurf.shade",
+    "fsurf.camera",
     "fsurf.app.sampling",
 )
 # tiny scenes whose kernels call the helpers most equations use: trigonometry, powers, roots, a polynomial
