@@ -19,12 +19,11 @@ import sys
 
 import numpy as np
 import pytest
+from helpers.packets import assert_same_hits_within_tol, packet_setup
 
-from fsurf import camera as cameras
 from fsurf.fourier.spec import resolve_boxes
 from fsurf.kernels import packet as packet_kernels
 from fsurf.kernels.pruned import compile_pruned
-from fsurf.kernels.surface import compile_surface
 from fsurf.march import frustum
 from fsurf.render import render_scene
 from fsurf.scene import scene_from_text
@@ -41,22 +40,14 @@ CASES = {
 }
 
 
-def _setup(text: str, vector: bool, size: int = SIZE):
-    scene = scene_from_text(f"{text}\nsize {size}x{size}\nset polynomial=0")
-    eq = scene.equation
-    expr = resolve_boxes(eq.expr, scene.bounds)
-    kernel = compile_surface(expr, eq.parameters, eq.text)
-    pruned = compile_pruned(expr, eq.parameters, eq.text)
-    packet = packet_kernels.load_packet(expr, eq.parameters, eq.text, vector=vector)
-    o, d = cameras.rays(scene.camera, size, size, (0.5, 0.5), None)
-    return scene, kernel, pruned, packet, kernel.parameter_array(scene.env.parameters), o, d
-
-
 def _both(text: str, vector: bool, size: int = SIZE):
-    scene, kernel, pruned, packet, p, o, d = _setup(text, vector, size)
+    made = packet_setup(text, vector, size)
+    scene, eq = made.scene, made.scene.equation
+    pruned = compile_pruned(made.expr, eq.parameters, eq.text)
     settings = scene.march_settings()
-    one = frustum.march(kernel.surface, pruned, p, o, d, scene.bounds, settings)
-    many = frustum.march(kernel.surface, pruned, p, o, d, scene.bounds, settings, packet=packet.kernel)
+    surface, p, o, d = made.kernel.surface, made.p, made.origins, made.directions
+    one = frustum.march(surface, pruned, p, o, d, scene.bounds, settings)
+    many = frustum.march(surface, pruned, p, o, d, scene.bounds, settings, packet=made.packet.kernel)
     return one, many, settings
 
 
@@ -83,10 +74,7 @@ def test_the_budget_case_reaches_unproven_pixels():
 @pytest.mark.parametrize("case", ["eggcrate", "lattice in a sphere", "double root (touch)"])
 def test_vecmath_packets_give_the_same_hits_within_tol(case):
     one, many, settings = _both(CASES[case], vector=True, size=48)
-    differ = np.isfinite(one.t) != np.isfinite(many.t)
-    assert differ.sum() <= 2, f"{int(differ.sum())} rays hit with one and miss with the other"
-    both = np.isfinite(one.t) & np.isfinite(many.t)
-    assert np.abs(one.t[both] - many.t[both]).max() <= 2 * settings.tol
+    assert_same_hits_within_tol(one, many, settings.tol)
 
 
 def test_renders_use_packets_once_compiled_and_give_the_same_picture(monkeypatch):

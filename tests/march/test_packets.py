@@ -13,11 +13,10 @@ Renders through fsurf.render use the packet path once it is ready
 
 import numpy as np
 import pytest
+from helpers.packets import assert_same_hits_within_tol, packet_setup
 
-from fsurf import camera as cameras
 from fsurf.fourier.spec import resolve_boxes
 from fsurf.kernels import packet as packet_kernels
-from fsurf.kernels.surface import compile_surface
 from fsurf.march import packets, robust
 from fsurf.render import render_scene
 from fsurf.scene import scene_from_text
@@ -34,13 +33,8 @@ CASES = {
 
 
 def _setup(text: str, vector: bool, size: int = SIZE):
-    scene = scene_from_text(f"{text}\nsize {size}x{size}\nset polynomial=0")
-    eq = scene.equation
-    expr = resolve_boxes(eq.expr, scene.bounds)
-    kernel = compile_surface(expr, eq.parameters, eq.text)
-    packet = packet_kernels.load_packet(expr, eq.parameters, eq.text, vector=vector)
-    o, d = cameras.rays(scene.camera, size, size, (0.5, 0.5), None)
-    return scene, kernel, packet, kernel.parameter_array(scene.env.parameters), o, d
+    made = packet_setup(text, vector, size)
+    return made.scene, made.kernel, made.packet, made.p, made.origins, made.directions
 
 
 def _both(text: str, vector: bool, size: int = SIZE):
@@ -69,10 +63,7 @@ def test_running_out_of_steps_is_flagged():
 @pytest.mark.parametrize("case", ["eggcrate", "double root (touch)", "thin shell"])
 def test_vecmath_packets_give_the_same_hits_within_tol(case):
     one, many, settings = _both(CASES[case], vector=True, size=48)
-    differ = np.isfinite(one.t) != np.isfinite(many.t)
-    assert differ.sum() <= 2, f"{int(differ.sum())} rays hit with one and miss with the other"
-    both = np.isfinite(one.t) & np.isfinite(many.t)
-    assert np.abs(one.t[both] - many.t[both]).max() <= 2 * settings.tol
+    assert_same_hits_within_tol(one, many, settings.tol)
 
 
 def test_a_window_of_rays_marches_as_in_the_whole_image():
