@@ -55,7 +55,18 @@ from fsurf.kernels.signatures import packet_type, pointer, surface_type
 from fsurf.march import proven
 from fsurf.march.lanes import admit, lanes, sample
 from fsurf.march.proven import HIT, STACK, TOUCH, UNPROVEN_EMPTY, UNPROVEN_HIT, monotone, near_zero
-from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, at, box_array, clip, copy_row, finite, refine
+from fsurf.march.rays import (
+    REFINE_ITERS,
+    Hits,
+    MarchSettings,
+    at,
+    box_array,
+    clip,
+    copy_row,
+    finite,
+    refine,
+    refine_step,
+)
 
 TOP = 16  # rays per side of a top tile
 MONO_RAYS = 64  # cells of at most this many rays are bounded with ∇F·d too (the slope kernel)
@@ -508,24 +519,14 @@ def _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, s
         for k in range(count):
             q, t, fn = refining[k], ts[k], f[k]
             record[q, REVALS] += 1.0
-            stop = False
-            if not finite(fn):
-                record[q, RB] = t  # undefined inside the bracket: keep the half nearer the start of the ray
-            else:
-                moved = abs(t - record[q, RC])
-                shrank = abs(fn) <= 0.5 * abs(record[q, RFC])  # else the next iterate bisects
+            record[q, RA], record[q, RFA], record[q, RB], record[q, RFB], shrank, stop = refine_step(
+                record[q, RA], record[q, RFA], record[q, RB], record[q, RFB], record[q, RC], record[q, RFC], t, fn, tol
+            )
+            if finite(fn):
                 r = slot[q, S_RAY]
                 gn = gx[k] * d[r, 0] + gy[k] * d[r, 1] + gz[k] * d[r, 2] if shrank else 0.0
                 record[q, RC], record[q, RFC], record[q, RGC] = t, fn, gn
                 record[q, RCX], record[q, RCY], record[q, RCZ] = gx[k], gy[k], gz[k]
-                if fn == 0.0:
-                    stop = True
-                else:
-                    if (fn < 0.0) == (record[q, RFA] < 0.0):
-                        record[q, RA], record[q, RFA] = t, fn
-                    else:
-                        record[q, RB], record[q, RFB] = t, fn
-                    stop = (moved < tol and shrank) or record[q, RB] - record[q, RA] < tol
             if stop:
                 _refined(surface, o, d, p, slot[q, S_RAY], q, record, state, out_t, out_g, work, out_status)
             else:

@@ -37,7 +37,18 @@ from numba import njit, prange, types
 from fsurf.jitcache import Entry, borrowing
 from fsurf.kernels.signatures import packet_type, pointer, surface_type
 from fsurf.march.lanes import LANES, admit, borrowed, borrowed_lanes, keep, lanes, move, sample
-from fsurf.march.rays import REFINE_ITERS, Hits, MarchSettings, RayBatch, at, clip, copy_row, finite, fixed_arguments
+from fsurf.march.rays import (
+    REFINE_ITERS,
+    Hits,
+    MarchSettings,
+    RayBatch,
+    at,
+    clip,
+    copy_row,
+    finite,
+    fixed_arguments,
+    refine_step,
+)
 from fsurf.march.robust import DIP_ITERS, OVERSHOOT, TOUCH, _edge, turned_twice
 
 BLOCK = 256  # rays a thread takes at a time: small, so that blocks can be handed out evenly
@@ -228,21 +239,11 @@ def _after_dip_sample(s, k, fm, mx, my, mz, gm, min_step, max_step, tol, max_ste
 def _after_refine_sample(s, k, n, fn, nx, ny, nz, gn, min_step, max_step, tol, max_steps):
     """One iterate of rays.refine at n (= tq): keep the bracket, stop as rays.refine stops."""
     s[k, _ITER] += 1.0
-    stop = False
-    if not finite(fn):
-        s[k, _B] = n  # undefined inside the bracket: keep the half nearer the start of the ray
-    else:
-        moved = abs(n - s[k, _C])
-        shrank = abs(fn) <= 0.5 * abs(s[k, _FC])  # else the next iterate bisects (gradient 0), as rays.refine's
+    s[k, _A], s[k, _FA], s[k, _B], s[k, _FBR], shrank, stop = refine_step(
+        s[k, _A], s[k, _FA], s[k, _B], s[k, _FBR], s[k, _C], s[k, _FC], n, fn, tol
+    )
+    if finite(fn):
         s[k, _C], s[k, _FC], s[k, _GC], s[k, _CX], s[k, _CY], s[k, _CZ] = n, fn, gn if shrank else 0.0, nx, ny, nz
-        if fn == 0.0:
-            stop = True
-        else:
-            if (fn < 0.0) == (s[k, _FA] < 0.0):
-                s[k, _A], s[k, _FA] = n, fn
-            else:
-                s[k, _B], s[k, _FBR] = n, fn
-            stop = (moved < tol and shrank) or s[k, _B] - s[k, _A] < tol
     if not stop and s[k, _ITER] < REFINE_ITERS:
         return _refine_next(s, k)
     if not finite(s[k, _FC]):  # nothing defined found: the bracket's start, sampled again for its gradient

@@ -159,6 +159,31 @@ def clip(ox, oy, oz, dx, dy, dz, box, max_distance):
     return t0, t1
 
 
+@_jit(inline="always")
+def refine_step(a, fa, b, fb, c, fc, n, fn, tol):
+    """`refine`'s bracket after F was sampled at its iterate n: (a, fa, b, fb, shrank, stop).
+
+    Where fn is finite, n becomes the best point c, and its F·d counts only
+    where the step halved |F| (`shrank`; else the next iterate bisects). The
+    marchers that sample in packets (fsurf.march.packets, the certified
+    marcher's packet queue) take each iterate through this too, so their
+    rule is refine's.
+    """
+    if not finite(fn):
+        return a, fa, n, fb, False, False  # undefined inside the bracket: keep the half nearer the start of the ray
+    moved = abs(n - c)
+    # a step that did not halve |F| says nothing of convergence (beside a domain edge, as of y^(1/3) at 0,
+    # F's slope can be huge and Newton's step tiny far from the root): it ends nothing, the next one bisects
+    shrank = abs(fn) <= 0.5 * abs(fc)
+    if fn == 0.0:
+        return a, fa, b, fb, shrank, True
+    if (fn < 0.0) == (fa < 0.0):
+        a, fa = n, fn
+    else:
+        b, fb = n, fn
+    return a, fa, b, fb, shrank, (moved < tol and shrank) or b - a < tol
+
+
 @borrowing
 def refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
     """Root in a sign-change bracket [a, b] by Newton, falling back to bisection (outside the bracket, or after a
@@ -176,22 +201,10 @@ def refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
             n = 0.5 * (a + b)
         fn, nx, ny, nz, gn = at(surface, ox, oy, oz, dx, dy, dz, n, p)
         evals += 1
-        if not finite(fn):
-            # undefined inside the bracket: keep the half nearer the start of the ray
-            b = n
-            continue
-        moved = abs(n - c)
-        # a step that did not halve |F| says nothing of convergence (beside a domain edge, as of y^(1/3) at 0,
-        # F's slope can be huge and Newton's step tiny far from the root): it ends nothing, the next one bisects
-        shrank = abs(fn) <= 0.5 * abs(fc)
-        c, fc, gc, cx, cy, cz = n, fn, gn if shrank else 0.0, nx, ny, nz
-        if fn == 0.0:
-            break
-        if (fn < 0.0) == (fa < 0.0):
-            a, fa = n, fn
-        else:
-            b, fb = n, fn
-        if (moved < tol and shrank) or b - a < tol:
+        a, fa, b, fb, shrank, stop = refine_step(a, fa, b, fb, c, fc, n, fn, tol)
+        if finite(fn):
+            c, fc, gc, cx, cy, cz = n, fn, gn if shrank else 0.0, nx, ny, nz
+        if stop:
             break
     if evals == 0 or not finite(fc):
         c, fc = a, fa
