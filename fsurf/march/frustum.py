@@ -31,8 +31,12 @@ that runs out never turns into a silent miss.
 Threads take the tiles a few at a time, each the next few when it is done
 (`_on_threads`): tiles cost what their part of the surface costs, so a
 thread that drew cheap ones takes more, and no core waits for the other.
-The per-ray work keeps each ray's state in arrays indexed by ray, so a packet
-of rays can later step together.
+Where F has a packet kernel (fsurf.kernels.packet), the rays of monotone
+cells do not finish one at a time: they wait in a queue (`_wait`) until
+PACKET_RAYS have gathered or a later cell needs one of them, and `_flush`
+samples the ends of all their stretches in one packet-kernel call, then each
+refinement iterate of all of them in one (PACKET_ENTRY, the marcher compiled
+for a packet kernel; the same answers to the packet kernel's rounding).
 """
 
 from __future__ import annotations
