@@ -389,6 +389,27 @@ def _start(surface, o, d, p, r, a, state, work, known):
     return fa, ga
 
 
+# what a stretch of a ray where F is monotone holds, from F at its ends (`_verdict`)
+AT_A, AT_B, BRACKET, EMPTY, SOLVE = range(5)
+
+
+@_jit(inline="always")
+def _verdict(fa, fb, gb, tol):
+    """A root at a or b, one inside (a sign change to refine), none, or the ray's own proof to decide
+    (SOLVE: F undefined at an end, or within tol of zero at b, where a double root may sit). fa may be ±inf:
+    only its sign known (the cell before was culled)."""
+    if fa == fa and finite(fb):
+        if fa == 0.0:
+            return AT_A
+        if fb == 0.0:
+            return AT_B
+        if (fa < 0.0) != (fb < 0.0):
+            return BRACKET
+        if not near_zero(fb, gb, tol):
+            return EMPTY
+    return SOLVE
+
+
 @borrowing
 def _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, seg_b, seg_c, seg_out, budget, out_t,
                   out_g, work, out_status):  # fmt: skip
@@ -398,25 +419,20 @@ def _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, 
     fb, bx, by, bz, gb = at(surface, ox, oy, oz, dx, dy, dz, b, p)
     work[r, POINT] += 1.0
     state[r, LAST_T], state[r, LAST_F], state[r, LAST_G] = b, fb, gb
-    if fa == fa and finite(fb):  # fa may be ±inf: only its sign known (the cell before was culled)
-        if fa == 0.0:
-            _, ax, ay, az, _ = at(surface, ox, oy, oz, dx, dy, dz, a, p)
-            work[r, POINT] += 1.0
-            _finish(r, HIT, a, ax, ay, az, state, out_t, out_g, out_status)
-            return
-        if fb == 0.0:
-            _finish(r, HIT, b, bx, by, bz, state, out_t, out_g, out_status)
-            return
-        if (fa < 0.0) != (fb < 0.0):
-            t, _, tx, ty, tz, e = refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol)
-            work[r, POINT] += e
-            _finish(r, HIT, t, tx, ty, tz, state, out_t, out_g, out_status)
-            return
-        if not near_zero(fb, gb, tol):
-            return  # no root along [a, b]
-    # F undefined at an end, or within tol of zero at the cell's end (a double root may sit right there)
-    _ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, seg_b, seg_c, seg_out, budget, out_t, out_g,
-         work, out_status)  # fmt: skip
+    verdict = _verdict(fa, fb, gb, tol)
+    if verdict == AT_A:
+        _, ax, ay, az, _ = at(surface, ox, oy, oz, dx, dy, dz, a, p)
+        work[r, POINT] += 1.0
+        _finish(r, HIT, a, ax, ay, az, state, out_t, out_g, out_status)
+    elif verdict == AT_B:
+        _finish(r, HIT, b, bx, by, bz, state, out_t, out_g, out_status)
+    elif verdict == BRACKET:
+        t, _, tx, ty, tz, e = refine(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol)
+        work[r, POINT] += e
+        _finish(r, HIT, t, tx, ty, tz, state, out_t, out_g, out_status)
+    elif verdict == SOLVE:
+        _ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, seg_b, seg_c, seg_out, budget, out_t,
+             out_g, work, out_status)  # fmt: skip
 
 
 @_jit(inline="always")
@@ -481,31 +497,25 @@ def _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, s
         fa, ga, fb, gb = record[q, RFA], record[q, RGA], f[kb], g[kb]
         work[r, POINT] += 1.0
         state[r, LAST_T], state[r, LAST_F], state[r, LAST_G] = b, fb, gb
-        if fa == fa and finite(fb):  # fa may be ±inf: only its sign known (the cell before was culled)
-            if fa == 0.0:
-                if ka >= 0:
-                    _finish(r, HIT, a, gx[ka], gy[ka], gz[ka], state, out_t, out_g, out_status)
-                else:
-                    _, ax, ay, az, _ = at(surface, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], a, p)
-                    work[r, POINT] += 1.0
-                    _finish(r, HIT, a, ax, ay, az, state, out_t, out_g, out_status)
-                continue
-            if fb == 0.0:
-                _finish(r, HIT, b, gx[kb], gy[kb], gz[kb], state, out_t, out_g, out_status)
-                continue
-            if (fa < 0.0) != (fb < 0.0):  # rays.refine's start: from the end where |F| is smaller
-                record[q, RFB], record[q, RGB] = fb, gb
-                near_a = abs(fa) < abs(fb)
-                record[q, RC], record[q, RFC], record[q, RGC] = (a, fa, ga) if near_a else (b, fb, gb)
-                record[q, RCX], record[q, RCY], record[q, RCZ], record[q, REVALS] = 0.0, 0.0, 0.0, 0.0
-                refining[count] = q
-                count += 1
-                continue
-            if not near_zero(fb, gb, tol):
-                continue  # no root along [a, b]
-        # F undefined at an end, or within tol of zero at the cell's end (a double root may sit right there)
-        _ray(surface, slope, o, d, p, r, a, b, tol, state, queue_c[slot[q, S_CELL]], seg_a, seg_b, seg_c, seg_out,
-             budget, out_t, out_g, work, out_status)  # fmt: skip
+        verdict = _verdict(fa, fb, gb, tol)
+        if verdict == AT_A and ka >= 0:
+            _finish(r, HIT, a, gx[ka], gy[ka], gz[ka], state, out_t, out_g, out_status)
+        elif verdict == AT_A:  # (F at a came from the cell before, without its gradient)
+            _, ax, ay, az, _ = at(surface, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], a, p)
+            work[r, POINT] += 1.0
+            _finish(r, HIT, a, ax, ay, az, state, out_t, out_g, out_status)
+        elif verdict == AT_B:
+            _finish(r, HIT, b, gx[kb], gy[kb], gz[kb], state, out_t, out_g, out_status)
+        elif verdict == BRACKET:  # rays.refine's start: from the end where |F| is smaller
+            record[q, RFB], record[q, RGB] = fb, gb
+            near_a = abs(fa) < abs(fb)
+            record[q, RC], record[q, RFC], record[q, RGC] = (a, fa, ga) if near_a else (b, fb, gb)
+            record[q, RCX], record[q, RCY], record[q, RCZ], record[q, REVALS] = 0.0, 0.0, 0.0, 0.0
+            refining[count] = q
+            count += 1
+        elif verdict == SOLVE:
+            _ray(surface, slope, o, d, p, r, a, b, tol, state, queue_c[slot[q, S_CELL]], seg_a, seg_b, seg_c,
+                 seg_out, budget, out_t, out_g, work, out_status)  # fmt: skip
     # -- the refinements, an iterate of each in one packet: rays.refine's rules (the points formed as `at` forms them)
     ts, xs, ys, zs = lane[6], lane[7], lane[8], lane[9]
     for _ in range(REFINE_ITERS):
