@@ -238,21 +238,27 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
     for c in range(nchoices):
         cell_c[0, c] = 0  # the whole tile: no choice proven yet
     top = 1
+    # the node whose searching rays `live` lists (-1: none), and what `_searching` found there: while the cells
+    # since were only culled or cut, no ray changed, and the node's next cell need not look at its rays again
+    scanned, active, min0, max0, min1, max1, every = -1, 0, math.inf, -math.inf, math.inf, -math.inf, False
     while top > 0:
         top -= 1
         k, ta, tb = cell_k[top], cell_a[top], cell_b[top]
         i0, i1, j0, j1 = rect[k, 0], rect[k, 1], rect[k, 2], rect[k, 3]
         # -- the rays still searching in this cell, and the part of [ta, tb] they cover
-        active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb, live)
-        if queued:  # one of them waits in the packet queue, for a nearer stretch: those answers first
-            _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget, out_t,
-                   out_g, work, out_status, lane, slot, record, refining, waiting, lanes_used)  # fmt: skip
-            waiting, lanes_used, queued_cells = 0, 0, 0
-            active, lo_t, hi_t, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb, live)
+        if not (k == scanned and every and max0 <= tb and min1 >= ta):  # (else: the same rays, none waiting)
+            active, min0, max0, min1, max1, every, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb, live)
+            scanned = k
+            if queued:  # one of them waits in the packet queue, for a nearer stretch: those answers first
+                _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget,
+                       out_t, out_g, work, out_status, lane, slot, record, refining, waiting, lanes_used)  # fmt: skip
+                waiting, lanes_used, queued_cells = 0, 0, 0
+                active, min0, max0, min1, max1, every, queued = _searching(state, i0, i1, j0, j1, cols, ta, tb, live)
         if active == 0:
             continue
-        ta, tb = lo_t, hi_t
+        ta, tb = max(ta, min0), min(tb, max1)
         if not share:
+            scanned = -1
             for q in range(active):
                 r = live[q]
                 a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
@@ -286,6 +292,8 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
         mono = not culled and monotone(flo, fhi, slo, shi)
         # a bound on |dF/dt| along every ray of the cell, where F is finite there (no pole): Lipschitz steps
         steep = max(abs(slo), abs(shi)) if -math.inf < flo and fhi < math.inf else math.inf
+        if mono or (leaf and not culled):
+            scanned = -1  # its rays change (they wait in the queue, or finish)
         if mono and packing:  # its rays join the packet queue, which is sampled when full (or as they are needed)
             if waiting > 0 and waiting + active > PACKET_RAYS:
                 _flush(surface, packet, slope, o, d, p, tol, state, queue_c, seg_a, seg_b, seg_c, seg_out, budget,
@@ -320,6 +328,7 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
         # -- cut the cell: in depth while it is deeper than wide, else into its sub-tiles
         if top + 8 > CELL_STACK:
             # (a stack this deep needs a tile far larger than TOP²): its rays go on alone, which is always safe
+            scanned = -1
             for q in range(active):
                 r = live[q]
                 a, b = max(ta, state[r, T0]), min(tb, state[r, T1])
@@ -437,18 +446,26 @@ def _monotone_ray(surface, slope, o, d, p, r, a, b, tol, state, choices, seg_a, 
 
 @_jit(inline="always")
 def _searching(state, i0, i1, j0, j1, cols, ta, tb, live):
-    """Of a cell's rays, how many still search in [ta, tb] (listed in `live`), the part of it they cover, and
-    whether one of them waits in the packet queue."""
-    active, lo_t, hi_t, queued = 0, math.inf, -math.inf, False
+    """Of a cell's rays, how many still search in [ta, tb] (listed in `live`); the least and greatest T0 and
+    T1 of those (the part of [ta, tb] they cover is [max(ta, least T0), min(tb, greatest T1)]); whether every
+    ray of the cell that is not done searches there (none lies outside [ta, tb]); and whether one of them waits
+    in the packet queue. (T0 and T1 of a ray not done are numbers, never NaN.)"""
+    active, queued, every = 0, False, True
+    min0, max0, min1, max1 = math.inf, -math.inf, math.inf, -math.inf
     for i in range(i0, i1):
         for j in range(j0, j1):
             r = i * cols + j
-            if state[r, DONE] == 0.0 and state[r, T0] <= tb and state[r, T1] >= ta:
-                live[active] = r
-                active += 1
-                lo_t, hi_t = min(lo_t, max(ta, state[r, T0])), max(hi_t, min(tb, state[r, T1]))
-                queued = queued or state[r, WAITING] != 0.0
-    return active, lo_t, hi_t, queued
+            if state[r, DONE] == 0.0:
+                t0, t1 = state[r, T0], state[r, T1]
+                if t0 <= tb and t1 >= ta:
+                    live[active] = r
+                    active += 1
+                    min0, max0 = t0 if t0 < min0 else min0, t0 if t0 > max0 else max0
+                    min1, max1 = t1 if t1 < min1 else min1, t1 if t1 > max1 else max1
+                    queued = queued or state[r, WAITING] != 0.0
+                else:
+                    every = False
+    return active, min0, max0, min1, max1, every, queued
 
 
 @_jit(inline="always")
