@@ -147,6 +147,16 @@ def test_sharing_cells_changes_no_answer():
     assert on.stats["interval_evals_per_ray_mean"] < off.stats["interval_evals_per_ray_mean"]
 
 
+def test_each_shared_cell_is_shared_out_whole():
+    """A shared cell's interval evaluation is divided among the rays searching it, so the rays' shares add up to
+    the cells bounded: a cell whose rays were listed wrongly (one left out, or counted twice) shows here."""
+    for text, view in [(LATTICE, LATTICE_VIEW), ("sin(x) sin(y) sin(z) = -0.1", dict(bounds=(-5, 5)))]:
+        r = fsurf.render(text, width=40, height=40, **view)
+        cells = r.stats["cells"]
+        shares = r.stats["shared_interval_evals_per_ray_mean"] * r.stats["pixels"]
+        assert shares == pytest.approx(cells["value_bounded"] + cells["slope_bounded"], rel=1e-9), text
+
+
 def test_a_proof_out_of_budget_still_answers_and_says_so(monkeypatch, tmp_path):
     """With almost no interval evaluations allowed, rays fall to dense stepping: they are marked unproven
     and counted (in stats, Render.proof and the EXR's `unproven` channel), and none that the reference
