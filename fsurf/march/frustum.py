@@ -14,9 +14,10 @@ MPR and Fidget's renderer; per tile, cells go coarse to fine and near to far:
   where it excludes 0 and F is bounded, F is monotone along every ray of the
   cell: each ray holds a root there exactly when F's sign differs at its
   ends, and Newton/bisection refines it to `tol` (a proven first root);
-- otherwise the cell is cut: in depth while it is deeper than it is wide,
-  else into its four sub-tiles, so cells stay about as deep as wide, which
-  is what interval bounds can rule out; the choices each box proves
+- otherwise the cell is cut: in depth while it is more than ASPECT (2.5)
+  times as deep as it is wide, else into its four sub-tiles, so cells stay
+  a little deeper than wide (as deep as wide took a fifth more time: more
+  cells for bounds that rule out little more); the choices each box proves
   (fsurf.kernels.pruned: which branch of each min, max and abs wins) go to the cells
   inside it, whose kernels skip the losing branches;
 - a cell of one ray is that ray's own to finish (fsurf.march.proven), inside the
@@ -74,10 +75,11 @@ from fsurf.march.rays import (
 
 TOP = 16  # rays per side of a top tile
 MONO_RAYS = 64  # cells of at most this many rays are bounded with ∇F·d too (the slope kernel)
-LEAF_RAYS = 4  # a cell of at most this many rays, about as deep as wide, is finished ray by ray
+LEAF_RAYS = 4  # a cell of at most this many rays, not deeper than ASPECT times wide, is finished ray by ray
 SWEEP_STEPS = 24  # Lipschitz steps a ray may take through a leaf cell before fsurf.march.proven takes over
 SAFE = 1.0 - 2.0**-20  # Lipschitz steps are shortened by this factor, against rounding in |F|
-ASPECT = 1.0  # a cell is cut in depth while it is deeper than ASPECT times its width
+ASPECT = 2.5  # a cell is cut in depth while it is deeper than ASPECT times its width (1.0, as deep as wide, took
+# 1.1-1.4x the march time of the marched scenes of bench.hard_scenes and the eggcrate, with the same hits)
 CELL_STACK = 512  # pending cells per tile
 PACKET_RAYS = 64  # rays of monotone cells that wait to be sampled together (`_wait`), when F has a packet kernel
 CHUNK_TILES = 8  # at most this many tiles per compiled call: threads take the next chunk when done, and Ctrl-C and
@@ -325,7 +327,7 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
             cells[level, CULLED_CELLS if culled else (MONOTONE_CELLS if mono else LEAF_CELLS)] += 1
             continue
         cells[level, CUT_CELLS] += 1
-        # -- cut the cell: in depth while it is deeper than wide, else into its sub-tiles
+        # -- cut the cell: in depth while it is deeper than ASPECT times its width, else into its sub-tiles
         if top + 8 > CELL_STACK:
             # (a stack this deep needs a tile far larger than TOP²): its rays go on alone, which is always safe
             scanned = -1
@@ -342,7 +344,7 @@ def _tile(surface, packet, value, slope, o, d, n, rows, box, p, tol, reach, ncho
                 copy_row(cell_c, top, out_c)
                 top += 1
         else:
-            # into the sub-tiles, and in depth too when theirs would be deeper than wide (an octree's step):
+            # into the sub-tiles, and in depth too when theirs would be too deep (an octree's step):
             # the far halves wait, the near ones go first
             m = 0.5 * (ta + tb) if tb - ta > aspect * 0.5 * width and tb - ta > 16.0 * tol else tb
             for a, b in ((m, tb), (ta, m)):
