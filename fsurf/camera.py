@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -204,20 +205,37 @@ def rays(camera: Camera, width: int, height: int, jitter: tuple[float, float] = 
     x0, y0, x1, y1 = window or (0, 0, width, height)
     u = np.arange(x0, x1, dtype=np.float64) + jitter[1] - width / 2
     v = height / 2 - (np.arange(y0, y1, dtype=np.float64) + jitter[0])
-    # each ray u·right + v·up + focal·forward, normalised: in one compiled pass (`_fill_rays`)
+    # each ray u·right + v·up + focal·forward, normalised: in one compiled pass (`_fill_rays`), a band of rows
+    # per thread (the march's threads: numba's number) for images of BANDED_RAYS rays or more
     ahead = focal * forward
     d = np.empty((len(v), len(u), 3))
     origins = np.empty_like(d)
     vector = functools.partial(np.ascontiguousarray, dtype=np.float64)
-    ENTRY.load()(vector(eye), vector(right), vector(up), vector(ahead), u, v, origins, d)
+    fill, basis = ENTRY.load(), (vector(eye), vector(right), vector(up), vector(ahead), u)
+    threads = 1
+    if d.shape[0] * d.shape[1] >= BANDED_RAYS:
+        import numba
+
+        threads = min(numba.get_num_threads(), d.shape[0])
+    rows = np.linspace(0, d.shape[0], threads + 1).astype(int)
+    bands = [(*basis, v[a:b], origins[a:b], d[a:b]) for a, b in zip(rows[:-1], rows[1:], strict=True)]
+    helpers = [threading.Thread(target=fill, args=band, name="fsurf-rays") for band in bands[1:]]
+    for helper in helpers:
+        helper.start()
+    fill(*bands[0])
+    for helper in helpers:
+        helper.join()
     return origins, d
+
+
+BANDED_RAYS = 65536  # images of this many rays or more get their rays on several threads (each start costs ~50 µs)
 
 
 def _fill_rays(eye, right, up, ahead, u, v, origins, directions):
     """The rays through (u[j], v[i]) in one compiled pass: NumPy's `u[None, :, None] * right + v[:, None, None] *
     up + ahead`, divided by its norm along the last axis, operation for operation (so bit for bit), with none of
     its (H, W) temporaries: at 500² 2.1 ms where NumPy took 4.9 (with a render's pages kept, fsurf.memory), in
-    a render's serial part."""
+    a render's serial part. (nogil: `rays` hands each thread a band of rows.)"""
     for i in range(v.shape[0]):
         for j in range(u.shape[0]):
             x = (u[j] * right[0] + v[i] * up[0]) + ahead[0]

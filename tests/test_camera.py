@@ -96,3 +96,23 @@ def test_the_rays_are_the_broadcast_expressions_bit_for_bit(seed):
             assert directions.shape == want.shape and directions.flags.c_contiguous
             np.testing.assert_array_equal(directions, want)
             np.testing.assert_array_equal(origins, want_origins)
+
+
+def test_a_large_image_rays_on_several_threads_are_the_same_rays():
+    """From camera.BANDED_RAYS rays on, each thread fills a band of rows: bands that overlap, leave a row out or
+    start at the wrong row of v show here."""
+    import numba
+
+    from fsurf import camera as cameras
+
+    camera = Orbit(theta=30, phi=20, distance=12, fov=40)
+    width, height = 301, 3 + cameras.BANDED_RAYS // 301
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(min(3, numba.config.NUMBA_NUM_THREADS))
+        origins, directions = rays(camera, width, height, (0.25, 0.75), None)
+    finally:
+        numba.set_num_threads(before)
+    want_origins, want = numpy_rays(camera, width, height, (0.25, 0.75), None)
+    np.testing.assert_array_equal(directions, want)
+    np.testing.assert_array_equal(origins, want_origins)
