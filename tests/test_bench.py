@@ -124,3 +124,16 @@ def test_bench_stress_runs_only_the_stress_part(monkeypatch):
     runner.add_arguments(parser)
     assert runner.from_args(parser.parse_args(["--stress", "--quick"])) == 0
     assert seen == [(True, ["stress"])]
+
+
+def test_the_cell_shape_scan_compares_hits_and_puts_the_shape_back():
+    from bench import shape
+    from fsurf.march import frustum
+
+    before = frustum.hierarchy()
+    chosen = [s for s in shape.scenes() if s[0] in ("bounded eggcrate", "sphere minus 3 cylinders")]
+    table = shape.scan([1.0, 2.5], 24, 1, chosen)
+    assert [row["scene"] for row in table.rows] == ["sphere minus 3 cylinders", "bounded eggcrate"]
+    for row in table.rows:
+        assert row["hits2.5"].startswith("same") and row["x2.5"] > 0 and row["base_ms"] > 0
+    assert frustum.hierarchy().tolist() == before.tolist()
