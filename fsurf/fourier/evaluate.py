@@ -31,8 +31,9 @@ SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
 
 # ---- preparing a file: the block the kernel reads -----------------------------------------
 
-HEADER = 16  # floats before a block's data
+HEADER = 17  # floats before a block's data
 _MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT, BOUND = 0, 1, 4, 7, 10, 13, 14, 15  # BOUND: |∇f| ≤ it
+CURVE = 16  # every second derivative's gradient, |∇(∂f/∂x_i)|, is ≤ it (inf where not known: splines)
 DENSE, SPARSE, SPLINE = 0.0, 1.0, 2.0
 # the header's slots under public names, for evaluators of the same block elsewhere (fsurf.kernels.fourier_packet)
 MODE, LO, SCALE, SHAPE, AUX, MIRROR, COUNT = _MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT

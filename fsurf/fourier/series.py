@@ -55,6 +55,7 @@ from fsurf.fourier.evaluate import (
     _SCALE,
     _SHAPE,
     BOUND,
+    CURVE,
     DENSE,
     HEADER,
     SPARSE,
@@ -468,6 +469,7 @@ class FourierTerm:
         header[_MIRROR] = 0.0 if pr.periodic else 1.0
         header[_COUNT] = pr.count
         header[BOUND] = self.gradient_bound  # for interval bounds (fsurf.kernels.inclusion.ifourier)
+        header[CURVE] = self.curvature_bound
         return np.concatenate([header, pr.data])
 
     @cached_property
@@ -486,9 +488,24 @@ class FourierTerm:
     def gradient_bound(self) -> float:
         """A bound on |∇f| everywhere: Σ|k||c_k| for a series, the spline's largest slopes for a grid."""
         pr = self.prepared
-        scale = np.array(self.scale)
         if pr.mode == SPLINE:
-            return float(np.sqrt(np.sum((np.array(pr.slope) * scale) ** 2)))
+            return float(np.sqrt(np.sum((np.array(pr.slope) * np.array(self.scale)) ** 2)))
+        c, k = self._spectrum()
+        return float(np.sum(c * np.sqrt(k)))
+
+    @cached_property
+    def curvature_bound(self) -> float:
+        """A bound on |∇(∂f/∂x_i)| everywhere, each i: Σ|k|²|c_k| for a series (each term's |k_i||k| ≤ |k|²),
+        inf for a grid (its B-spline's is not worked out). With it the interval kernels bound f and ∇f over
+        a small box by their Taylor expansion at its centre, far tighter than the Lipschitz bound alone."""
+        if self.prepared.mode == SPLINE:
+            return math.inf
+        c, k = self._spectrum()
+        return float(np.sum(c * k))
+
+    def _spectrum(self) -> tuple[np.ndarray, np.ndarray]:
+        """(|c_k|, |k|²) of a series' stored terms, k in radians per world unit."""
+        pr, scale = self.prepared, np.array(self.scale)
         if pr.mode == DENSE:
             c = np.abs(pr.data[0::2] + 1j * pr.data[1::2]).reshape(pr.shape)
             k = np.meshgrid(*[pr.aux[a] + np.arange(pr.shape[a]) for a in range(3)], indexing="ij")
@@ -496,7 +513,7 @@ class FourierTerm:
             rows = pr.data.reshape(-1, 5)
             c = np.abs(rows[:, 3] + 1j * rows[:, 4])
             k = [rows[:, a] + pr.aux[a] for a in range(3)]
-        return float(np.sum(c * np.sqrt(sum((k[a] * scale[a]) ** 2 for a in range(3)))))
+        return c, sum((k[a] * scale[a]) ** 2 for a in range(3))
 
     def describe(self) -> str:
         pr = self.prepared

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from fsurf.fourier.evaluate import BOUND as _FOURIER_BOUND
+from fsurf.fourier.evaluate import CURVE as _FOURIER_CURVE
 from fsurf.fourier.evaluate import fourier_eval
 from fsurf.jitcache import cached_jit
 
@@ -452,12 +453,28 @@ def iatanh(a):
 
 @_inline
 def ifourier(p, off, u, v, w):
-    """A fourier term over a box: its value at the centre ± its Lipschitz bound times the
-    half diagonal, and each gradient component within ± that bound (fsurf.fourier.evaluate.BOUND)."""
-    bound = p[off + _FOURIER_BOUND]
+    """A fourier term over a box from f and ∇f at its centre c, r the half diagonal: f within
+    |∇f(c)|·r + H·r²/2 (Taylor, H bounding each ∇(∂f/∂x_i): fsurf.fourier.evaluate.CURVE) or the Lipschitz
+    bound's L·r (BOUND), whichever is less; each ∂f/∂x_i within H·r of its value at c, and within ±L.
+    A slack of 1e-12 of the terms' scale covers the evaluator's rounding."""
+    bound, curve = p[off + _FOURIER_BOUND], p[off + _FOURIER_CURVE]
     cu, cv, cw = 0.5 * (u[0] + u[1]), 0.5 * (v[0] + v[1]), 0.5 * (w[0] + w[1])
-    f = fourier_eval(p, off, cu, cv, cw)[0]
+    f, gx, gy, gz = fourier_eval(p, off, cu, cv, cw)
     hu, hv, hw = 0.5 * (u[1] - u[0]), 0.5 * (v[1] - v[0]), 0.5 * (w[1] - w[0])
-    r = up(bound * math.sqrt(hu * hu + hv * hv + hw * hw)) + 1e-12 * (abs(f) + bound)  # and rounding
-    g = (-up(bound), up(bound))
-    return (down(f - r), up(f + r)), g, g, g
+    r = up(math.sqrt(hu * hu + hv * hv + hw * hw))
+    spread = up(bound * r)
+    slack = 1e-12 * bound  # a gradient component's rounding
+    if curve < math.inf:
+        near = up(math.sqrt(gx * gx + gy * gy + gz * gz)) + 2.0 * slack
+        spread = min(spread, up(up(near * r) + up(0.5 * up(curve * r) * r)))
+        turn, most = up(curve * r) + slack, up(bound)
+        gs = (
+            (max(-most, down(gx - turn)), min(most, up(gx + turn))),
+            (max(-most, down(gy - turn)), min(most, up(gy + turn))),
+            (max(-most, down(gz - turn)), min(most, up(gz + turn))),
+        )
+    else:
+        g = (-up(bound), up(bound))
+        gs = (g, g, g)
+    spread = spread + 1e-12 * (abs(f) + bound)  # and rounding
+    return (down(f - spread), up(f + spread)), gs[0], gs[1], gs[2]

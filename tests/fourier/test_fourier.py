@@ -9,6 +9,7 @@ exact distance to an octahedron.
 """
 
 import io
+import math
 import os
 import subprocess
 import sys
@@ -185,6 +186,52 @@ def test_gradient_bound_holds(data):
         p = RNG.uniform(-2, 2, size=(300, 3))
         _, g = term.evaluate(p)
         assert np.linalg.norm(g, axis=1).max() <= term.gradient_bound
+
+
+def test_curvature_bound_holds(data):
+    """Each ∂f/∂x_i changes no faster than the curvature bound: what the interval kernels' Taylor bounds rest on."""
+    for options in ({"eval": "direct"}, {"terms": 40}, {"eval": "direct", "terms": 300}):
+        term = series.series(data["oct"], **options)
+        assert term.prepared.mode != evaluate.SPLINE and 0 < term.curvature_bound < math.inf
+        a = RNG.uniform(-2, 2, size=(3000, 3))
+        b = a + RNG.normal(size=(3000, 3)) * RNG.choice([1e-1, 1e-2, 1e-3], size=(3000, 1))
+        change = np.abs(term.evaluate(a)[1] - term.evaluate(b)[1]).max(axis=1) / np.linalg.norm(a - b, axis=1)
+        assert change.max() <= term.curvature_bound
+        assert change.max() > 0.05 * term.curvature_bound  # a bound, not a guess too large to matter
+    assert series.series(data["oct"], eval="spline").curvature_bound == math.inf
+
+
+@pytest.mark.parametrize("name", ["oct", "random"])
+def test_interval_kernels_of_a_fourier_term_hold_and_tighten_on_small_boxes(data, name):
+    """F and ∇F·d at random points of random boxes lie within the pruned kernels' bounds; on small boxes the
+    bounds of ∇F·d come from the Taylor expansion at the centre, so they shrink with the box and can exclude 0
+    (the Lipschitz bound alone gives ±L|d| at every size: no cell could be proven monotone)."""
+    from fsurf.kernels import pruned
+
+    text = f"fourier({data[name]}, box=-1.5:1.5, eval=direct) = 0.1"
+    r = fsurf.render(text, width=4, height=4, bounds=(-1.5, 1.5), method="robust")
+    kernels = pruned.compile_pruned(r.kernel.expr, r.kernel.parameters, text)
+    p = r.kernel.parameter_array(r.scene.env.parameters)
+    rng = np.random.default_rng(3)
+    monotone = 0
+    for _ in range(300):
+        centre, half = rng.uniform(-1.3, 1.3, 3), rng.uniform(0, 0.3, 3) * rng.choice([1, 0.1, 0.01, 0.001, 1e-4])
+        for _ in range(8):  # Newton towards the surface: boxes there hold roots, where the slope bound matters
+            f, gx, gy, gz = r.kernel.surface(*centre, p)
+            centre = np.clip(centre - f * np.array([gx, gy, gz]) / (gx * gx + gy * gy + gz * gz + 1e-300), -1.4, 1.4)
+        lo, hi = centre - half, centre + half
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        box = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
+        flo, fhi, slo, shi = kernels.slope(*box, d[0], d[0], d[1], d[1], d[2], d[2], p, np.zeros(0, np.int8),
+                                           np.zeros(0, np.int8))  # fmt: skip
+        crossed = flo <= 0.0 <= fhi  # (else the kernel skips ∇F·d: the box is ruled out anyway)
+        monotone += crossed and not (slo <= 0.0 <= shi)
+        for x in rng.uniform(lo, hi, size=(30, 3)):
+            f, gx, gy, gz = r.kernel.surface(*x, p)
+            assert flo <= f <= fhi
+            assert not crossed or slo <= gx * d[0] + gy * d[1] + gz * d[2] <= shi
+    assert monotone > 10
 
 
 def test_truncation_keeps_whole_orbits(data):
