@@ -66,9 +66,11 @@ def headlines(results: dict) -> list[str]:
                     f"- {row['scene']} {row['size']}: fsurf {row['fsurf_s']:.4f} s, the paper's algorithm in NumPy "
                     f"{row['baseline_s']:.4f} s: {row['speedup']:.1f}x (published: {row['paper_s']:g} s elsewhere)"
                 )
+    from fsurf.lang.words import METHODS
+
     for t in results.get("pareto", []):
         for row in t.rows:
-            if row["method"] == "robust" and row["point"] == "default":
+            if row["method"] == METHODS[0] and row["point"] == "default":  # the default method's own row
                 lines.append(
                     f"- {row['scene']}, fsurf defaults: {row['frame_s']:.4f} s/frame, {row['evals']:.1f} evals/ray, "
                     f"depth error p99 {row['err_p99']:.1e}, hit/miss differs on {row['mismatch']:.2%}"
