@@ -490,8 +490,8 @@ class FourierTerm:
         pr = self.prepared
         if pr.mode == SPLINE:
             return float(np.sqrt(np.sum((np.array(pr.slope) * np.array(self.scale)) ** 2)))
-        c, k = self._spectrum()
-        return float(np.sum(c * np.sqrt(k)))
+        c, k2 = self._spectrum()
+        return float(np.sum(c * np.sqrt(k2)))
 
     @cached_property
     def curvature_bound(self) -> float:
@@ -500,8 +500,8 @@ class FourierTerm:
         a small box by their Taylor expansion at its centre, far tighter than the Lipschitz bound alone."""
         if self.prepared.mode == SPLINE:
             return math.inf
-        c, k = self._spectrum()
-        return float(np.sum(c * k))
+        c, k2 = self._spectrum()
+        return float(np.sum(c * k2))
 
     def _spectrum(self) -> tuple[np.ndarray, np.ndarray]:
         """(|c_k|, |k|²) of a series' stored terms, k in radians per world unit."""

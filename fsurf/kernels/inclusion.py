@@ -463,8 +463,8 @@ def ifourier(p, off, u, v, w):
     hu, hv, hw = 0.5 * (u[1] - u[0]), 0.5 * (v[1] - v[0]), 0.5 * (w[1] - w[0])
     r = up(math.sqrt(hu * hu + hv * hv + hw * hw))
     spread = up(bound * r)
-    slack = 1e-12 * bound  # a gradient component's rounding
     if curve < math.inf:
+        slack = 1e-12 * bound  # a gradient component's rounding
         near = up(math.sqrt(gx * gx + gy * gy + gz * gz)) + 2.0 * slack
         spread = min(spread, up(up(near * r) + up(0.5 * up(curve * r) * r)))
         turn, most = up(curve * r) + slack, up(bound)
