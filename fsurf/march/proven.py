@@ -40,7 +40,7 @@ import numpy as np
 from fsurf.jitcache import borrowing
 from fsurf.kernels.inclusion import fdown as down
 from fsurf.kernels.inclusion import fup as up
-from fsurf.march.rays import at, copy_row, finite, refine
+from fsurf.march.rays import REFINE_ITERS, at, copy_row, finite, refine
 from fsurf.march.robust import _robust
 
 # what one stretch of a ray can come to
@@ -152,6 +152,40 @@ def _safe(surface, ox, oy, oz, dx, dy, dz, p, u, b, tol):
     return kind, t, gx, gy, gz, e
 
 
+@_jit
+def pole(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
+    """Where F changes sign in [a, b] (finite ends of opposite signs) as at a pole, to about tol: (t, point evals).
+
+    Newton's method on 1/F, inside the bracket: its step t + F/(∇F·d) lands
+    on a simple pole c/(t - q) at once, where Newton on F itself steps away.
+    A step outside the bracket halves it instead. At a root rather than a
+    pole the steps leave the bracket and it is halved to tol: either way the
+    sign change is found, which is all the cuts around it need.
+    """
+    evals = 0
+    for _ in range(REFINE_ITERS):
+        if b - a <= tol:
+            break
+        if abs(fa) > abs(fb):
+            c, fc, gc = a, fa, ga
+        else:
+            c, fc, gc = b, fb, gb
+        n = c + fc / gc if gc != 0.0 else math.nan
+        if abs(n - c) <= tol and a <= n <= b:
+            return n, evals  # the step is below tol: c is that close to the pole
+        if not (a < n < b):
+            n = 0.5 * (a + b)
+        fn, _, _, _, gn = at(surface, ox, oy, oz, dx, dy, dz, n, p)
+        evals += 1
+        if not finite(fn) or fn == 0.0:
+            return n, evals
+        if (fn < 0.0) == (fa < 0.0):
+            a, fa, ga = n, fn, gn
+        else:
+            b, fb, gb = n, fn, gn
+    return 0.5 * (a + b), evals
+
+
 @_jit(inline="always")
 def _push(seg_a, seg_b, seg_c, n, a, b, choices):
     seg_a[n], seg_b[n] = a, b
@@ -173,6 +207,8 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
     n = _push(seg_a, seg_b, seg_c, 0, a, b, choices)
     point_evals, interval_evals = 0, 0
     r, crossing, searches = math.nan, False, 0  # the candidate first root
+    q = math.nan  # a sign change where F is unbounded (a pole, mostly), found by `pole`
+    plain_a, plain_b = math.inf, -math.inf  # the last piece F was unbounded on without a sign change at its ends
     scale = ends[2]
     last_t, last_f, last_g = math.nan, math.nan, math.nan  # the last point evaluated, reused at the next piece
     while n > 0:
@@ -227,14 +263,33 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
             searches += 1
             r, crossing, e = candidate(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol)
             point_evals += e
+        w = max(u, r - 2.0 * tol) if u < r < v else v  # F's sign changes at the candidate root: look before it
+        if not (finite(flo) and finite(fhi)) and not (u < q < v) and not (plain_a <= u and w <= plain_b) and u < w:
+            # F unbounded here, as by a pole: where F changes sign, the cuts close in on it at once (they would
+            # halve their way to it, two interval evaluations a halving)
+            if u == last_t:
+                fu, gu = last_f, last_g
+            else:
+                fu, _, _, _, gu = at(surface, ox, oy, oz, dx, dy, dz, u, p)
+                point_evals += 1
+            fw, _, _, _, gw = at(surface, ox, oy, oz, dx, dy, dz, w, p)
+            point_evals += 1
+            last_t, last_f, last_g = w, fw, gw
+            if finite(fu) and finite(fw) and (fu < 0.0) != (fw < 0.0) and fu != 0.0 and fw != 0.0:
+                q, e = pole(surface, ox, oy, oz, dx, dy, dz, p, u, fu, gu, w, fw, gw, tol)
+                point_evals += e
+            else:
+                plain_a, plain_b = u, w  # no sign change to close in on: its pieces are cut as before
+        aim, h = r, 0.25 * (v - u) if crossing else min(4.0 * tol, 0.25 * (v - u))  # where the cuts close in
+        if u < q and not (r < q):
+            aim, h = q, min(0.45 * tol, 0.25 * (v - u))  # a pole: in a piece of tol, which decide_small rejects
         if n + 3 > STACK:
             # every piece waiting lies beyond this one: the safe path answers from here (a piece dropped
             # here would be a silent miss; poor bounds, as a fourier term's Lipschitz ones, can get here)
             kind, t, gx, gy, gz, e = _safe(surface, ox, oy, oz, dx, dy, dz, p, u, b, tol)
             return kind, t, gx, gy, gz, point_evals + e, interval_evals, u
-        if u < r < v:
-            h = 0.25 * (v - u) if crossing else min(4.0 * tol, 0.25 * (v - u))
-            lo, hi = max(u, r - h), min(v, r + h)
+        if u < aim < v:
+            lo, hi = max(u, aim - h), min(v, aim + h)
             if hi < v:
                 n = _push(seg_a, seg_b, seg_c, n, hi, v, out)
             n = _push(seg_a, seg_b, seg_c, n, lo, hi, out)
@@ -242,8 +297,8 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
                 n = _push(seg_a, seg_b, seg_c, n, u, lo, out)
             continue
         m = 0.5 * (u + v)
-        if v < r < math.inf:
-            g = r - math.sqrt((r - u) * (r - v))  # as far from r as each part is long
+        if v < aim < math.inf:
+            g = aim - math.sqrt((aim - u) * (aim - v))  # as far from the aim as each part is long
             if u + 0.01 * (v - u) < g < v - 0.01 * (v - u):
                 m = g
         n = _push(seg_a, seg_b, seg_c, n, m, v, out)

@@ -84,6 +84,38 @@ def test_poles_do_not_hide_roots(equation):
         assert abs(f) <= tol * math.sqrt(fx * fx + fy * fy + fz * fz)
 
 
+@pytest.mark.parametrize("equation", ["tan(x) = y", "1/x + 1/y + 1/z = 3", "1 / (x - 0.3) + z = 0"])
+def test_a_pole_is_closed_in_on_not_halved_down_to(equation):
+    """F is unbounded on every piece that holds a pole, so interval bounds never rule such a piece out:
+    halved down to tol, a pole crossed cost a ray 20-50 interval evaluations (own, per ray: tan 30.0,
+    1/x + 1/y + 1/z 11.2, 1/(x - 0.3) + z 20.0 at 48² before `proven.pole`). Found by Newton's method
+    on 1/F and cut out in a piece of tol, it costs a few (3.1, 1.2, 2.0)."""
+    r = fsurf.render(equation, width=48, height=48, bounds=(-2, 2), eye=(4, 3, 5), method="certified")
+    own = r.stats["interval_evals_per_ray_mean"] - r.stats["shared_interval_evals_per_ray_mean"]
+    assert r.hit.mean() > 0.1 and r.stats["unproven_fraction"] == 0.0
+    assert own < 6.0, f"{own:.1f} interval evaluations a ray of its own"
+
+
+def test_newton_on_one_over_f_lands_on_a_simple_pole():
+    """proven.pole on F = 1/(x - 0.3) + z along a ray: the pole's place to within tol, in a few evaluations
+    (bisection would take about 30 for this bracket)."""
+    from fsurf.kernels.signatures import pointer, surface_type
+    from fsurf.march import proven
+
+    r = fsurf.render("1 / (x - 0.3) + z = 0", width=4, height=4, bounds=(-2, 2), eye=(4, 3, 5))
+    surface, p = pointer(r.kernel.surface, surface_type), r.kernel.parameter_array({})
+    o, d = np.array([-1.0, 0.2, 0.4]), np.array([0.8, 0.0, 0.6])  # x = 0.3 at t = 1.625
+    tol = 1e-9
+    ends = []
+    for t in (1.0, 3.0):
+        f, gx, gy, gz = r.kernel.surface(*(o + t * d), p)
+        ends.append((t, f, gx * d[0] + gy * d[1] + gz * d[2]))
+    (a, fa, ga), (b, fb, gb) = ends
+    assert (fa < 0.0) != (fb < 0.0)
+    t, evals = proven.pole(surface, *o, *d, p, a, fa, ga, b, fb, gb, tol)
+    assert abs(t - 1.625) <= tol and evals <= 10
+
+
 def test_threads_share_the_tiles_and_give_the_same_answers_as_one():
     """Threads take tiles as they finish (fsurf.march.frustum._on_threads): the hits, their proofs and the
     work per pixel must be the same on one thread as on two."""
