@@ -323,7 +323,14 @@ def quick_loads():
     needs and loading does not (the machine code links against numba's C
     helpers and runtime, installed when the context starts, and its parallel
     runtime, started as the code is rebuilt). Compiling still refreshes
-    first, in numba's compiler. FSURF_FULL_LOADS=1 turns this off.
+    first, in numba's compiler.
+
+    Each compiled function comes with an environment whose globals are its
+    module's namespace, so the loader imports that module. Only object-mode
+    code reads those globals, and fsurf compiles none; for numba's own
+    implementation modules not yet imported (numba.np.arrayobj, for the
+    arrays a marcher allocates: 30-60 ms of a cached render) the environment
+    gets a namespace of its own instead. FSURF_FULL_LOADS=1 turns this off.
     """
     if os.environ.get("FSURF_FULL_LOADS") or not _install_quick_loads():
         yield
@@ -339,19 +346,40 @@ def quick_loads():
 @functools.cache
 def _install_quick_loads() -> bool:
     """Wrap numba's cache loader once; False when this numba's loader does not look as expected."""
-    from numba.core import caching
+    from numba.core import caching, environment
     from numba.core.runtime import rtsys
 
     full = caching.Cache.load_overload
     if not all(hasattr(caching.Cache, name) for name in ("_guard_against_spurious_io_errors", "_load_overload")):
         return False
+    rebuild_env = getattr(environment, "_rebuild_env", None)
+    if rebuild_env is None or not hasattr(environment.Environment, "_memo"):
+        return False
+
+    def _rebuild_env(modname, consts, env_name):
+        """numba's _rebuild_env (what its pickles name), less the import of numba's implementation modules."""
+        if not str(modname).startswith("numba.") or modname in sys.modules:
+            return rebuild_env(modname, consts, env_name)
+        if environment.lookup_environment(env_name) is not None:
+            return environment.lookup_environment(env_name)
+        env = environment.Environment({"__name__": modname})
+        env.consts[:] = consts
+        env.env_name = env_name
+        environment.Environment._memo[env_name] = env  # as numba's does: the library that needs it holds it
+        return env
 
     def load_overload(self, sig, target_context):
         if not getattr(_quick, "on", False):
             return full(self, sig, target_context)
         with self._guard_against_spurious_io_errors():
             rtsys.initialize(target_context)  # the runtime (NRT) the machine code calls
-            return self._load_overload(sig, target_context)
+            # only while this load unpickles (under numba's compiler lock, so no other thread pickles meanwhile):
+            # what numba writes to its cache still names its own _rebuild_env
+            environment._rebuild_env = _rebuild_env
+            try:
+                return self._load_overload(sig, target_context)
+            finally:
+                environment._rebuild_env = rebuild_env
 
     caching.Cache.load_overload = load_overload
     return True

@@ -183,3 +183,32 @@ def test_a_borrowing_helper_cannot_allocate():
 
     with pytest.raises(TypingError):
         makes(3)
+
+
+LOADED = """
+import sys
+from fsurf.ui.cli import main
+assert main(["render", "sin(x) sin(y) sin(z) = -0.1", "--size", "64x64", "-o", sys.argv[1]]) == 0
+print("numba.np.arrayobj" in sys.modules)
+"""
+
+
+def test_a_cached_render_leaves_numbas_implementation_modules_unimported(tmp_path):
+    """Loading the certified marcher from the cache needs none of numba's implementation modules (their
+    environments' globals serve only object mode): numba.np.arrayobj stays unimported, 30-60 ms a cached
+    render saves, and the image is the one numba's own loader gives (FSURF_FULL_LOADS=1)."""
+    import subprocess
+    import sys
+
+    from fsurf import image
+
+    def render(name, **env):
+        run = [sys.executable, "-c", LOADED, str(tmp_path / name)]
+        done = subprocess.run(run, check=True, capture_output=True, text=True, env={**os.environ, **env})
+        return done.stdout.split("\n")[-2]
+
+    render("warm.png")  # compiles, where this machine has not yet
+    assert render("quick.png") == "False"
+    assert render("full.png", FSURF_FULL_LOADS="1") == "True"
+    quick, full = image.read(tmp_path / "quick.png"), image.read(tmp_path / "full.png")
+    np.testing.assert_array_equal(quick.pixels, full.pixels)

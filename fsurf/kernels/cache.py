@@ -117,7 +117,8 @@ def from_disk(dispatcher, signature) -> bool:
     with global_compiler_lock:
         if dispatcher.overloads:
             return True
-        cres = dispatcher._cache.load_overload(signature, dispatcher.targetctx)
+        with quick_loads():  # no registry refresh: loading needs none (fsurf.jitcache.quick_loads)
+            cres = dispatcher._cache.load_overload(signature, dispatcher.targetctx)
         if cres is None:
             return False
         dispatcher._cache_hits[signature] += 1
