@@ -137,3 +137,19 @@ def test_the_cell_shape_scan_compares_hits_and_puts_the_shape_back():
     for row in table.rows:
         assert row["hits2.5"].startswith("same") and row["x2.5"] > 0 and row["base_ms"] > 0
     assert frustum.hierarchy().tolist() == before.tolist()
+
+
+def test_the_ratio_table_compares_both_methods_on_every_kind_of_scene():
+    from bench import ratios
+
+    names = [s[0] for s in ratios.scenes()]
+    for kind in ("lattice in a sphere (30x)", "tan(x) = y", "double root", "bounded eggcrate"):
+        assert kind in names  # hard, singular, thin and smooth scenes
+    chosen = [s for s in ratios.scenes() if s[0] in ("tan(x) = y", "bounded eggcrate")]
+    table = ratios.compare(24, 1, chosen)
+    assert [row["scene"] for row in table.rows] == ["tan(x) = y", "bounded eggcrate"]
+    for row in table.rows:
+        assert row["robust_ms"] > 0 and row["certified_ms"] > 0
+        assert row["ratio"] == pytest.approx(row["certified_ms"] / row["robust_ms"])
+        assert row["interval_evals"] > 0  # the certified rows are the certified marcher's
+    assert table.notes[-1].startswith("more than 1.1× robust:")

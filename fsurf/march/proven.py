@@ -19,6 +19,12 @@ over the box of each piece:
   geometric mean, so that each part is about as far from r as it is long,
   which is what interval bounds can rule out. If r was not the first root,
   a piece before it fails to be ruled out and the search goes on there.
+  Where F (or its derivative) is unbounded on a piece and changes sign
+  across it, as at a pole or across a jump, the cuts aim at that sign
+  change instead (`pole`: Newton's method on 1/F): it is cut out in a piece
+  of tol, which decide_small tells from a root, and bounds rule out the
+  stretches on either side. Halving down to it took two interval
+  evaluations a halving, 20-50 a pole crossed.
 
 Pieces as short as `tol` are decided much as the old certified marcher did:
 a sign change whose refinement leaves |F| below half the smaller end's (or
@@ -264,9 +270,10 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
             r, crossing, e = candidate(surface, ox, oy, oz, dx, dy, dz, p, u, v, tol)
             point_evals += e
         w = max(u, r - 2.0 * tol) if u < r < v else v  # F's sign changes at the candidate root: look before it
-        if not (finite(flo) and finite(fhi)) and not (u < q < v) and not (plain_a <= u and w <= plain_b) and u < w:
-            # F unbounded here, as by a pole: where F changes sign, the cuts close in on it at once (they would
-            # halve their way to it, two interval evaluations a halving)
+        jumps = not (finite(flo) and finite(fhi) and finite(slo) and finite(shi))  # a pole, or a jump (sign, a cut)
+        if jumps and not (u < q < v) and not (plain_a <= u and w <= plain_b) and u < w:
+            # F unbounded here, as by a pole, or its derivative, where F may jump: where F changes sign, the cuts
+            # close in on it at once (they would halve their way to it, two interval evaluations a halving)
             if u == last_t:
                 fu, gu = last_f, last_g
             else:

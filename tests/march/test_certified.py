@@ -84,16 +84,25 @@ def test_poles_do_not_hide_roots(equation):
         assert abs(f) <= tol * math.sqrt(fx * fx + fy * fy + fz * fz)
 
 
-@pytest.mark.parametrize("equation", ["tan(x) = y", "1/x + 1/y + 1/z = 3", "1 / (x - 0.3) + z = 0"])
-def test_a_pole_is_closed_in_on_not_halved_down_to(equation):
-    """F is unbounded on every piece that holds a pole, so interval bounds never rule such a piece out:
-    halved down to tol, a pole crossed cost a ray 20-50 interval evaluations (own, per ray: tan 30.0,
-    1/x + 1/y + 1/z 11.2, 1/(x - 0.3) + z 20.0 at 48² before `proven.pole`). Found by Newton's method
-    on 1/F and cut out in a piece of tol, it costs a few (3.1, 1.2, 2.0)."""
-    r = fsurf.render(equation, width=48, height=48, bounds=(-2, 2), eye=(4, 3, 5), method="certified")
+@pytest.mark.parametrize(
+    "equation, view, most",
+    [
+        ("tan(x) = y", dict(bounds=(-2, 2), eye=(4, 3, 5)), 6.0),
+        ("1/x + 1/y + 1/z = 3", dict(bounds=(-2, 2), eye=(4, 3, 5)), 6.0),
+        ("1 / (x - 0.3) + z = 0", dict(bounds=(-2, 2), eye=(4, 3, 5)), 6.0),
+        ("exp(-x^2) + log(1 + y^2) + atan2(z, x) = 0.8", dict(bounds=(-3, 3)), 4.0),
+    ],
+)
+def test_a_pole_or_a_jump_is_closed_in_on_not_halved_down_to(equation, view, most):
+    """F is unbounded on every piece that holds a pole (and its derivative on every piece across
+    atan2's cut), so interval bounds never rule such a piece out: halved down to tol, a pole crossed
+    cost a ray 20-50 interval evaluations (own, per ray at 48² before `proven.pole`: tan 30.0,
+    1/x + 1/y + 1/z 11.2, 1/(x - 0.3) + z 20.0, the atan2 scene 7.1). Found by Newton's method on 1/F
+    (bisection at a jump) and cut out in a piece of tol, it costs a few (3.0, 1.2, 1.9, 2.1)."""
+    r = fsurf.render(equation, width=48, height=48, method="certified", **view)
     own = r.stats["interval_evals_per_ray_mean"] - r.stats["shared_interval_evals_per_ray_mean"]
     assert r.hit.mean() > 0.1 and r.stats["unproven_fraction"] == 0.0
-    assert own < 6.0, f"{own:.1f} interval evaluations a ray of its own"
+    assert own < most, f"{own:.1f} interval evaluations a ray of its own"
 
 
 def test_newton_on_one_over_f_lands_on_a_simple_pole():
