@@ -164,15 +164,19 @@ def imul(a, b):
 
 @_inline
 def iinv(b):
-    if b[0] <= 0.0 <= b[1]:
+    """1/b; where b reaches 0 only at an end, a half-line (1/b over (0, hi] is [1/hi, inf]): an even pole
+    such as z^-2 = 1/z² then keeps the sign it has on both sides, and bounds can rule its neighbourhood out."""
+    if b[0] < 0.0 < b[1] or (b[0] == 0.0 and b[1] == 0.0):
         return whole()
+    if b[0] == 0.0:
+        return (down(1.0 / b[1]), math.inf)
+    if b[1] == 0.0:
+        return (-math.inf, up(1.0 / b[0]))
     return _out(1.0 / b[1], 1.0 / b[0])
 
 
 @_inline
 def idiv(a, b):
-    if b[0] <= 0.0 <= b[1]:
-        return whole()
     return imul(a, iinv(b))
 
 

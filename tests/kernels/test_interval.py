@@ -30,6 +30,7 @@ def test_outside_the_domain_is_empty():
 
 def test_poles_give_the_whole_line():
     assert iv.idiv((1.0, 2.0), (-1.0, 1.0)) == (-math.inf, math.inf)
+    assert iv.iinv((0.0, 0.0)) == (-math.inf, math.inf)
     assert iv.itan((1.5, 1.7)) == (-math.inf, math.inf)
     lo, hi = iv.iatan2((-0.1, 0.1), (-2.0, -1.0))  # across the branch cut: all of (−π, π], rounded outward
     assert lo == math.nextafter(-math.pi, -math.inf) and hi == math.nextafter(math.pi, math.inf)
@@ -66,3 +67,18 @@ def test_generated_interval_kernel_contains_the_point_kernel(text):
         values = np.array([point.surface(*q, p) for q in pts])
         for k in range(4):
             check((box[2 * k], box[2 * k + 1]), values[:, k])
+
+
+def test_a_divisor_that_reaches_zero_at_an_end_gives_a_half_line():
+    """1/b over (0, 2] is [1/2, inf]: the whole line there threw away the sign an even pole keeps on both
+    sides (z^-2 = 1/z² ≥ 1/max z²), so no box beside z = 0 could be ruled out."""
+    lo, hi = iv.iinv((0.0, 2.0))
+    assert lo <= 0.5 < math.nextafter(0.5, 1.0) and lo > 0.49 and hi == math.inf
+    lo, hi = iv.iinv((-2.0, 0.0))
+    assert lo == -math.inf and -0.5 <= hi < -0.49
+    lo, hi = iv.idiv((1.0, 3.0), (0.0, 2.0))
+    assert 0.49 < lo <= 0.5 and hi == math.inf
+    lo, hi = iv.idiv((-1.0, 3.0), (0.0, 2.0))  # a numerator of both signs: every value
+    assert (lo, hi) == (-math.inf, math.inf)
+    lo, hi = iv.ipow_int((-0.5, 0.25), -2)  # z^-2 for z in [-0.5, 0.25]: at least 4
+    assert 3.99 < lo <= 4.0 and hi == math.inf

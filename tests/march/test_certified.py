@@ -91,6 +91,7 @@ def test_poles_do_not_hide_roots(equation):
         ("1/x + 1/y + 1/z = 3", dict(bounds=(-2, 2), eye=(4, 3, 5)), 6.0),
         ("1 / (x - 0.3) + z = 0", dict(bounds=(-2, 2), eye=(4, 3, 5)), 6.0),
         ("exp(-x^2) + log(1 + y^2) + atan2(z, x) = 0.8", dict(bounds=(-3, 3)), 4.0),
+        ("x^2 + y^2 = z^-2", dict(bounds=(-2, 2), eye=(4, 3, 5)), 0.5),
     ],
 )
 def test_a_pole_or_a_jump_is_closed_in_on_not_halved_down_to(equation, view, most):
@@ -98,7 +99,9 @@ def test_a_pole_or_a_jump_is_closed_in_on_not_halved_down_to(equation, view, mos
     atan2's cut), so interval bounds never rule such a piece out: halved down to tol, a pole crossed
     cost a ray 20-50 interval evaluations (own, per ray at 48² before `proven.pole`: tan 30.0,
     1/x + 1/y + 1/z 11.2, 1/(x - 0.3) + z 20.0, the atan2 scene 7.1). Found by Newton's method on 1/F
-    (bisection at a jump) and cut out in a piece of tol, it costs a few (3.0, 1.2, 1.9, 2.1)."""
+    (bisection at a jump) and cut out in a piece of tol, it costs a few (3.0, 1.2, 1.9, 2.1). An even
+    pole keeps its sign on both sides: 1/z² over z in [lo, hi] ∋ 0 is at least 1/max(lo², hi²) (the
+    half-line iinv gives), so its neighbourhood is ruled out whole (z^-2: 2.6 before, 0.03)."""
     r = fsurf.render(equation, width=48, height=48, method="certified", **view)
     own = r.stats["interval_evals_per_ray_mean"] - r.stats["shared_interval_evals_per_ray_mean"]
     assert r.hit.mean() > 0.1 and r.stats["unproven_fraction"] == 0.0
