@@ -287,7 +287,7 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
                 point_evals += e
             else:
                 plain_a, plain_b = u, w  # no sign change to close in on: its pieces are cut as before
-        aim, h = r, 0.25 * (v - u) if crossing else min(4.0 * tol, 0.25 * (v - u))  # where the cuts close in
+        aim, h = r, 0.25 * (v - u) if crossing else min(0.45 * tol, 0.25 * (v - u))  # where the cuts close in
         if u < q and not (r < q):
             aim, h = q, min(0.45 * tol, 0.25 * (v - u))  # a pole: in a piece of tol, which decide_small rejects
         if n + 3 > STACK:

@@ -108,6 +108,35 @@ def test_a_pole_or_a_jump_is_closed_in_on_not_halved_down_to(equation, view, mos
     assert own < most, f"{own:.1f} interval evaluations a ray of its own"
 
 
+def test_a_touch_is_cut_out_in_a_piece_of_tol():
+    """A tangential touch (the double-root sphere) is decided in a piece of tol around the candidate the
+    robust steps found: its own rays, proven one by one (rays the polynomial solver hands back), need about
+    3 interval evaluations (11 while the piece around a touch was 8 tol wide and halved down to tol);
+    rays that graze the sphere need more (quartic contact), and are counted, never lost."""
+    from fsurf import camera as cameras
+    from fsurf.kernels.pruned import compile_pruned
+    from fsurf.kernels.surface import compile_surface
+    from fsurf.march import frustum
+    from fsurf.scene import scene_from_text
+
+    c = THIN["double root"]
+    eye = ",".join(str(v) for v in c.eye)
+    scene = scene_from_text(f"{c.equation}; size 32x32; bounds {c.box[0]}:{c.box[1]}; eye {eye}")
+    expr = scene.equation.expr
+    kernel = compile_surface(expr)
+    origins, directions = cameras.rays(scene.camera, 32, 32, (0.5, 0.5), None)
+    o, d = origins.reshape(-1, 3), directions.reshape(-1, 3)  # each ray alone, as the solver's fallbacks are
+    hits = frustum.march(
+        kernel.surface, compile_pruned(expr), kernel.parameter_array({}), o, d, scene.bounds, scene.march_settings()
+    )
+    hit = np.isfinite(hits.t)
+    assert hit.mean() > 0.2
+    assert np.median(hits.interval_evals[hit]) <= 4, np.percentile(hits.interval_evals[hit], [50, 90])
+    exact, t0, t1 = c.exact(o, d)
+    assert np.array_equal(hit, np.isfinite(exact))  # every touch found, none made up
+    assert np.abs(hits.t[hit] - exact[hit]).max() < 1e-7 * scene.size()
+
+
 def test_newton_on_one_over_f_lands_on_a_simple_pole():
     """proven.pole on F = 1/(x - 0.3) + z along a ray: the pole's place to within tol, in a few evaluations
     (bisection would take about 30 for this bracket)."""
