@@ -186,6 +186,8 @@ def ipow_int(a, n):
     if n == 0:
         return (1.0, 1.0)
     m = abs(n)
+    if m == 1:  # x^-1 (1/x, as F's division is written), exact: no power loop, no widening
+        return iinv(a) if n < 0 else a
     lo, hi = a[0] ** m, a[1] ** m  # repeated multiplication: up to about m rounding errors
     if m % 2 == 1 or a[0] >= 0.0:
         power = _out_ulps(lo, hi, m)
