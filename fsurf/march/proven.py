@@ -193,6 +193,20 @@ def pole(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
 
 
 @_jit(inline="always")
+def _ends(surface, ox, oy, oz, dx, dy, dz, p, u, v, last_t, last_f, last_g):
+    """(F, ∇F·d) at u, reused when u is the last point evaluated (t, F, ∇F·d: last_*), then F, ∇F and ∇F·d
+    at v, and the point evaluations that took."""
+    evals = 1
+    if u == last_t:
+        fu, gu = last_f, last_g
+    else:
+        fu, _, _, _, gu = at(surface, ox, oy, oz, dx, dy, dz, u, p)
+        evals += 1
+    fv, vx, vy, vz, gv = at(surface, ox, oy, oz, dx, dy, dz, v, p)
+    return fu, gu, fv, vx, vy, vz, gv, evals
+
+
+@_jit(inline="always")
 def _push(seg_a, seg_b, seg_c, n, a, b, choices):
     seg_a[n], seg_b[n] = a, b
     copy_row(seg_c, n, choices)
@@ -228,13 +242,8 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
         if not (flo <= 0.0 <= fhi):
             continue  # proven: no root here (or F is undefined on all of it)
         if monotone(flo, fhi, slo, shi):
-            if u == last_t:
-                fu, gu = last_f, last_g
-            else:
-                fu, _, _, _, gu = at(surface, ox, oy, oz, dx, dy, dz, u, p)
-                point_evals += 1
-            fv, vx, vy, vz, gv = at(surface, ox, oy, oz, dx, dy, dz, v, p)
-            point_evals += 1
+            fu, gu, fv, vx, vy, vz, gv, e = _ends(surface, ox, oy, oz, dx, dy, dz, p, u, v, last_t, last_f, last_g)
+            point_evals += e
             last_t, last_f, last_g = v, fv, gv
             if finite(fu) and finite(fv):
                 if fu == 0.0:
@@ -274,13 +283,8 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
         if jumps and not (u < q < v) and not (plain_a <= u and w <= plain_b) and u < w:
             # F unbounded here, as by a pole, or its derivative, where F may jump: where F changes sign, the cuts
             # close in on it at once (they would halve their way to it, two interval evaluations a halving)
-            if u == last_t:
-                fu, gu = last_f, last_g
-            else:
-                fu, _, _, _, gu = at(surface, ox, oy, oz, dx, dy, dz, u, p)
-                point_evals += 1
-            fw, _, _, _, gw = at(surface, ox, oy, oz, dx, dy, dz, w, p)
-            point_evals += 1
+            fu, gu, fw, _, _, _, gw, e = _ends(surface, ox, oy, oz, dx, dy, dz, p, u, w, last_t, last_f, last_g)
+            point_evals += e
             last_t, last_f, last_g = w, fw, gw
             if finite(fu) and finite(fw) and (fu < 0.0) != (fw < 0.0) and fu != 0.0 and fw != 0.0:
                 q, e = pole(surface, ox, oy, oz, dx, dy, dz, p, u, fu, gu, w, fw, gw, tol)
