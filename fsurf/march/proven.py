@@ -165,8 +165,9 @@ def pole(surface, ox, oy, oz, dx, dy, dz, p, a, fa, ga, b, fb, gb, tol):
     Newton's method on 1/F, inside the bracket: its step t + F/(∇F·d) lands
     on a simple pole c/(t - q) at once, where Newton on F itself steps away.
     A step outside the bracket halves it instead. At a root rather than a
-    pole the steps leave the bracket and it is halved to tol: either way the
-    sign change is found, which is all the cuts around it need.
+    pole the steps head away from it and the bracket is mostly halved down
+    to tol: either way the sign change is found, which is all the cuts
+    around it need.
     """
     evals = 0
     for _ in range(REFINE_ITERS):

@@ -110,7 +110,7 @@ def test_a_pole_or_a_jump_is_closed_in_on_not_halved_down_to(equation, view, mos
 
 def test_a_touch_is_cut_out_in_a_piece_of_tol():
     """A tangential touch (the double-root sphere) is decided in a piece of tol around the candidate the
-    robust steps found: its own rays, proven one by one (rays the polynomial solver hands back), need about
+    robust steps found: its rays, proven one by one (as those the polynomial solver hands back are), need about
     3 interval evaluations (11 while the piece around a touch was 8 tol wide and halved down to tol);
     rays that graze the sphere need more (quartic contact), and are counted, never lost."""
     from fsurf import camera as cameras
