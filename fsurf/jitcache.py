@@ -360,8 +360,9 @@ def _install_quick_loads() -> bool:
         """numba's _rebuild_env (what its pickles name), less the import of numba's implementation modules."""
         if not str(modname).startswith("numba.") or modname in sys.modules:
             return rebuild_env(modname, consts, env_name)
-        if environment.lookup_environment(env_name) is not None:
-            return environment.lookup_environment(env_name)
+        env = environment.lookup_environment(env_name)
+        if env is not None:
+            return env
         env = environment.Environment({"__name__": modname})
         env.consts[:] = consts
         env.env_name = env_name

@@ -292,9 +292,10 @@ def solve(surface, slope, ox, oy, oz, dx, dy, dz, p, a, b, tol, ends, choices, s
                 point_evals += e
             else:
                 plain_a, plain_b = u, w  # no sign change to close in on: its pieces are cut as before
-        aim, h = r, 0.25 * (v - u) if crossing else min(0.45 * tol, 0.25 * (v - u))  # where the cuts close in
-        if u < q and not (r < q):
-            aim, h = q, min(0.45 * tol, 0.25 * (v - u))  # a pole: in a piece of tol, which decide_small rejects
+        aim, point = r, not crossing  # where the cuts close in; a point (a touch, a pole) goes in a piece of tol,
+        if u < q and not (r < q):  # which decide_small decides
+            aim, point = q, True
+        h = min(0.45 * tol, 0.25 * (v - u)) if point else 0.25 * (v - u)
         if n + 3 > STACK:
             # every piece waiting lies beyond this one: the safe path answers from here (a piece dropped
             # here would be a silent miss; poor bounds, as a fourier term's Lipschitz ones, can get here)
