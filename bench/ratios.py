@@ -19,20 +19,15 @@ import statistics
 from bench.hard_scenes import SCENES
 from bench.report import Column, Table, text
 from bench.shape import SMOOTH
-from bench.stress import SINGULAR
-
-THIN = [  # the stress suite's thin features (bench.stress), at its cameras
-    ("thin shell (stress)", "abs(x^2 + y^2 + z^2 - 1) = 0.001", dict(bounds=(-1.5, 1.5), eye=(2.5, 1.5, 3.0))),
-    ("thin torus", "(x^2 + y^2 + z^2 + 0.9996)^2 = 4 (x^2 + y^2)", dict(bounds=(-1.2, 1.2), eye=(1.5, 1.0, 2.5))),
-    ("double root", "(x^2 + y^2 + z^2 - 1)^2 = 0", dict(bounds=(-1.5, 1.5), eye=(2.5, 1.5, 3.0))),
-]
+from bench.stress import SINGULAR, thin_cases
 
 
 def scenes() -> list[tuple[str, str, dict]]:
     """(name, equation, render options): the hard scenes, the stress suite's singular and thin ones, SMOOTH."""
     hard = [(s.name, s.equation, dict(bounds=s.bounds, **s.camera)) for s in SCENES]
     singular = [(e, e, dict(bounds=(-2.0, 2.0), eye=(4, 3, 5))) for e in SINGULAR]
-    return hard + singular + THIN + SMOOTH
+    thin = [(case, text, dict(bounds=box, eye=eye)) for case, (text, box, eye, _, _) in thin_cases(None).items()]
+    return hard + singular + thin + SMOOTH
 
 
 def compare(size: int, repeats: int, chosen=None) -> Table:

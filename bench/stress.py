@@ -35,7 +35,9 @@ METHODS = ("robust", "certified", "monotone")
 STEPS = (1 / 50, 1 / 10)  # max_step as a fraction of the scene size
 
 
-def _thin_cases(ex):
+def thin_cases(ex):
+    """case → (equation, box, eye, exact depth, signed distance); `ex` (bench.scenes.exact) is read only
+    when the last two are called."""
     radius = math.sqrt(1.001)
     R, r = 1.0, 0.02
     return {
@@ -125,7 +127,7 @@ def run(quick: bool = False, previous=None, log=print, pixels: int | None = None
     if ex is None:
         thin.skipped = exact_missing()
         return [cost, thin, hard(quick, pixels, log)]
-    for case, (equation, box, eye, depth_of, sdf) in _thin_cases(ex).items():
+    for case, (equation, box, eye, depth_of, sdf) in thin_cases(ex).items():
         for method in METHODS:
             for step in STEPS if method != "certified" else (None,):
                 r, seconds = _render(equation, pixels, box, eye, method, step)

@@ -143,7 +143,7 @@ def test_the_ratio_table_compares_both_methods_on_every_kind_of_scene():
     from bench import ratios
 
     names = [s[0] for s in ratios.scenes()]
-    for kind in ("lattice in a sphere (30x)", "tan(x) = y", "double root", "bounded eggcrate"):
+    for kind in ("lattice in a sphere (30x)", "tan(x) = y", "double root (|p|²-1)² = 0", "bounded eggcrate"):
         assert kind in names  # hard, singular, thin and smooth scenes
     chosen = [s for s in ratios.scenes() if s[0] in ("tan(x) = y", "bounded eggcrate")]
     table = ratios.compare(24, 1, chosen)
