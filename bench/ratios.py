@@ -23,11 +23,27 @@ from bench.stress import SINGULAR, thin_cases
 
 
 def scenes() -> list[tuple[str, str, dict]]:
-    """(name, equation, render options): the hard scenes, the stress suite's singular and thin ones, SMOOTH."""
+    """(name, equation, render options): the hard scenes, the stress suite's singular and thin ones, SMOOTH,
+    and fourier() scenes: the time-against-error table's Schwarz P (a direct sum) and the paper's octahedron
+    sampled on 32³ (more terms than a direct sum takes by default: a spline)."""
     hard = [(s.name, s.equation, dict(bounds=s.bounds, **s.camera)) for s in SCENES]
     singular = [(e, e, dict(bounds=(-2.0, 2.0), eye=(4, 3, 5))) for e in SINGULAR]
     thin = [(case, text, dict(bounds=box, eye=eye)) for case, (text, box, eye, _, _) in thin_cases(None).items()]
-    return hard + singular + thin + SMOOTH
+    return hard + singular + thin + SMOOTH + fourier_scenes()
+
+
+def fourier_scenes() -> list[tuple[str, str, dict]]:
+    """The fourier() scenes, where this fsurf has fourier()."""
+    from bench import scenes as benchmark_scenes
+    from bench.baselines import paper
+    from bench.paper_table import OCTA_BOUNDS, OCTA_CAMERA
+
+    if benchmark_scenes.fourier_missing() is not None:
+        return []
+    octahedron = benchmark_scenes.fourier_spec(
+        "octahedron (32³ spline)", "abs(x) + abs(y) + abs(z) - 1", paper.octahedron, 32, OCTA_BOUNDS, None, OCTA_CAMERA
+    )
+    return [(s.name, s.equation, dict(bounds=s.bounds, **s.camera)) for s in (benchmark_scenes.schwarz_p(), octahedron)]
 
 
 def compare(size: int, repeats: int, chosen=None) -> Table:

@@ -31,9 +31,15 @@ SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
 
 # ---- preparing a file: the block the kernel reads -----------------------------------------
 
-HEADER = 17  # floats before a block's data
+HEADER = 18  # floats before a block's data
 _MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT, BOUND = 0, 1, 4, 7, 10, 13, 14, 15  # BOUND: |∇f| ≤ it
 CURVE = 16  # every second derivative's gradient, |∇(∂f/∂x_i)|, is ≤ it (inf where not known: splines)
+# splines: where the brick pyramid starts, counted from the block's start (0: none). Each brick of the
+# pyramid's first level holds BRICK³ nodes, each level's bricks 2³ of the one before, up to one brick.
+BRICKS = 17
+BRICK_SHIFT = 2
+BRICK = 1 << BRICK_SHIFT
+HULL = 8  # floats a brick: min and max of c, then of c's differences along x, y and z
 DENSE, SPARSE, SPLINE = 0.0, 1.0, 2.0
 # the header's slots under public names, for evaluators of the same block elsewhere (fsurf.kernels.fourier_packet)
 MODE, LO, SCALE, SHAPE, AUX, MIRROR, COUNT = _MODE, _LO, _SCALE, _SHAPE, _AUX, _MIRROR, _COUNT
@@ -303,6 +309,42 @@ def _spline(p, off, x, y, z):
     i = off + HEADER + (jx * ny + jy) * nz + jz
     f, fx, fy, fz = _tricubic(p, i, ny * nz, nz, wx, dx, wy, dy, wz, dz)
     return f, fx * (gx * sx), fy * (gy * sy), fz * (gz * sz)
+
+
+@_jit
+def spline_hull(p, off, lo0, hi0, lo1, hi1, lo2, hi2):
+    """min and max of the spline's coefficients c over the nodes lo … hi of each axis (grid indices), and of
+    c's forward differences along x, y and z from those nodes: 8 floats, from the brick pyramid.
+
+    A cubic B-spline lies within the hull of the 4 × 4 × 4 coefficients of
+    its cell (its weights are ≥ 0 and sum to 1), and its derivative along an
+    axis is a quadratic B-spline of c's differences along it, so these bound
+    f and ∇f (per fine cell) over the cells whose nodes these are. The level
+    read is the finest whose bricks cover the ranges with at most two a side:
+    at most 8 bricks. The result may cover a few nodes more, never fewer.
+    """
+    n0, n1, n2 = int(p[off + _SHAPE]), int(p[off + _SHAPE + 1]), int(p[off + _SHAPE + 2])
+    base, shift = off + int(p[off + BRICKS]), BRICK_SHIFT  # shifts, not divisions: a division costs 40 cycles
+    m0, m1, m2 = ((n0 - 1) >> shift) + 1, ((n1 - 1) >> shift) + 1, ((n2 - 1) >> shift) + 1
+    while (
+        (hi0 >> shift) - (lo0 >> shift) > 1
+        or (hi1 >> shift) - (lo1 >> shift) > 1
+        or (hi2 >> shift) - (lo2 >> shift) > 1
+    ):
+        base += HULL * m0 * m1 * m2
+        shift += 1
+        m0, m1, m2 = (m0 + 1) >> 1, (m1 + 1) >> 1, (m2 + 1) >> 1
+    c0 = x0 = y0 = z0 = math.inf
+    c1 = x1 = y1 = z1 = -math.inf
+    for b0 in range(lo0 >> shift, (hi0 >> shift) + 1):
+        for b1 in range(lo1 >> shift, (hi1 >> shift) + 1):
+            for b2 in range(lo2 >> shift, (hi2 >> shift) + 1):
+                at = base + HULL * ((b0 * m1 + b1) * m2 + b2)
+                c0, c1 = min(c0, p[at]), max(c1, p[at + 1])
+                x0, x1 = min(x0, p[at + 2]), max(x1, p[at + 3])
+                y0, y1 = min(y0, p[at + 4]), max(y1, p[at + 5])
+                z0, z1 = min(z0, p[at + 6]), max(z1, p[at + 7])
+    return c0, c1, x0, x1, y0, y1, z0, z1
 
 
 @cached_jit(nogil=True, error_model="numpy", fastmath={"contract"})

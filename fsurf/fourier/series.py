@@ -55,9 +55,12 @@ from fsurf.fourier.evaluate import (
     _SCALE,
     _SHAPE,
     BOUND,
+    BRICK,
+    BRICKS,
     CURVE,
     DENSE,
     HEADER,
+    HULL,
     SPARSE,
     SPLINE,
 )
@@ -215,6 +218,7 @@ class Prepared:
     terms: int  # exponentials in the series that is evaluated
     upsample: int | None
     slope: tuple[float, float, float] | None  # spline: max |Δc| per axis, per fine cell
+    bricks: np.ndarray | None = None  # spline: the brick pyramid of c's and Δc's hulls (`brick_pyramid`)
 
 
 def _prepare(spec: FourierSpec, data: Data, periodic: bool) -> Prepared:
@@ -275,7 +279,9 @@ def _prepare_now(periodic, terms, select, eval_mode, upsample, damping, data, te
         grid = _spline_axis_slabs(grid, axis, periodic, s, damp)
     slope = tuple(_largest_step(grid, a) for a in range(3))
     n_terms = int(np.count_nonzero(mask)) if terms is not None else math.prod(len(frequencies(k)) for k in m)
-    return Prepared(SPLINE, periodic, samples, grid.shape, tuple(map(float, q)), 0, grid.ravel(), n_terms, s, slope)
+    bricks = brick_pyramid(grid)
+    return Prepared(SPLINE, periodic, samples, grid.shape, tuple(map(float, q)), 0, grid.ravel(), n_terms, s, slope,
+                    bricks)  # fmt: skip
 
 
 def default_upsample(samples, periodic: bool) -> int:
@@ -402,6 +408,70 @@ def _spline_axis_slabs(g: np.ndarray, axis: int, periodic: bool, s: int, damp: b
     return out
 
 
+def brick_pyramid(grid: np.ndarray) -> np.ndarray:
+    """The spline grid → the hulls `evaluate.spline_hull` reads: for each brick of BRICK³ nodes, the min and max
+    of c and of c's forward differences along each axis (from the brick's nodes), then the same for bricks of
+    2³ bricks, level after level, down to one brick holding the whole grid. Flat, C order, HULL floats a brick.
+
+    Built a slab of SLAB_BRICKS bricks' planes at a time (and the next plane, for the differences along x),
+    so the temporaries stay a few planes of the grid.
+    """
+    m = tuple(-(-k // BRICK) for k in grid.shape)
+    level = np.empty((*m, HULL))
+    for b in range(0, m[0], SLAB_BRICKS):
+        planes = grid[b * BRICK : (b + SLAB_BRICKS) * BRICK + 1]
+        own = planes[: SLAB_BRICKS * BRICK]
+        parts = (own, np.diff(planes, axis=0)[: SLAB_BRICKS * BRICK], np.diff(own, axis=1), np.diff(own, axis=2))
+        slab = min(SLAB_BRICKS, m[0] - b)
+        for k, part in enumerate(parts):
+            level[b : b + slab, :, :, 2 * k], level[b : b + slab, :, :, 2 * k + 1] = _brick_hull(part, slab, m)
+    levels = [level.reshape(-1)]
+    while max(level.shape[:3]) > 1:
+        level = _pooled(level)
+        levels.append(level.reshape(-1))
+    return np.concatenate(levels)
+
+
+SLAB_BRICKS = 8
+
+
+def _brick_hull(part: np.ndarray, slab: int, m) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) over each brick of a slab of `slab` bricks' planes, as (slab, m1, m2) arrays. Bricks past the
+    last node (of c, or of a difference, which has one node fewer) are padded with copies of the nodes at the
+    edge: hulls of nodes that exist, a few more than asked for at most."""
+    pad = ((0, slab * BRICK - part.shape[0]), (0, m[1] * BRICK - part.shape[1]), (0, m[2] * BRICK - part.shape[2]))
+    padded = np.pad(part, pad, mode="edge")
+    out = []
+    for pick in (np.minimum, np.maximum):  # one axis at a time, the contiguous one first
+        a = _across(pick, padded.reshape(slab * BRICK, m[1] * BRICK, m[2], BRICK), 3)
+        a = _across(pick, a.reshape(slab * BRICK, m[1], BRICK, m[2]), 2)
+        out.append(_across(pick, a.reshape(slab, BRICK, m[1], m[2]), 1))
+    return out[0], out[1]
+
+
+def _across(pick, a: np.ndarray, axis: int) -> np.ndarray:
+    """pick (np.minimum or np.maximum) over one short axis, as elementwise operations on its slices: numpy's
+    reduce over an axis of 4 loops in C once an element, several times slower."""
+    out = a.take(0, axis)
+    for i in range(1, a.shape[axis]):
+        pick(out, a.take(i, axis), out=out)
+    return out
+
+
+def _pooled(level: np.ndarray) -> np.ndarray:
+    """A level of brick hulls → the next: each brick the hull of 2 × 2 × 2 (fewer at the far faces)."""
+    m = level.shape[:3]
+    half = tuple(-(-k // 2) for k in m)
+    padded = np.empty((*(2 * h for h in half), HULL))
+    padded[..., 0::2], padded[..., 1::2] = np.inf, -np.inf
+    padded[: m[0], : m[1], : m[2]] = level
+    blocks = padded.reshape(half[0], 2, half[1], 2, half[2], 2, HULL)
+    out = np.empty((*half, HULL))
+    out[..., 0::2] = blocks[..., 0::2].min(axis=(1, 3, 5))
+    out[..., 1::2] = blocks[..., 1::2].max(axis=(1, 3, 5))
+    return out
+
+
 def _largest_step(grid: np.ndarray, axis: int) -> float:
     """max |Δ| between neighbouring nodes along `axis`, a slab at a time."""
     across = (axis + 1) % 3
@@ -470,7 +540,10 @@ class FourierTerm:
         header[_COUNT] = pr.count
         header[BOUND] = self.gradient_bound  # for interval bounds (fsurf.kernels.inclusion.ifourier)
         header[CURVE] = self.curvature_bound
-        return np.concatenate([header, pr.data])
+        if pr.bricks is None:
+            return np.concatenate([header, pr.data])
+        header[BRICKS] = HEADER + pr.data.size
+        return np.concatenate([header, pr.data, pr.bricks])
 
     @cached_property
     def scale(self) -> tuple[float, float, float]:

@@ -32,9 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
+from fsurf.fourier import evaluate as _fourier
 from fsurf.fourier.evaluate import BOUND as _FOURIER_BOUND
 from fsurf.fourier.evaluate import CURVE as _FOURIER_CURVE
-from fsurf.fourier.evaluate import fourier_eval
+from fsurf.fourier.evaluate import borrowed, fourier_eval, spline_hull
 from fsurf.jitcache import cached_jit
 
 _inline = cached_jit(nogil=True, error_model="numpy")  # LLVM inlines them into each kernel
@@ -462,25 +463,112 @@ def ifourier(p, off, u, v, w):
     """A fourier term over a box from f and ∇f at its centre c, r the half diagonal: f within
     |∇f(c)|·r + H·r²/2 (Taylor, H bounding each ∇(∂f/∂x_i): fsurf.fourier.evaluate.CURVE) or the Lipschitz
     bound's L·r (BOUND), whichever is less; each ∂f/∂x_i within H·r of its value at c, and within ±L.
-    A slack of 1e-12 of the terms' scale covers the evaluator's rounding."""
+    A slack of 1e-12 of the terms' scale covers the evaluator's rounding. A spline with a brick pyramid
+    is bounded by its coefficients' hulls instead (`_ispline`)."""
+    if p[off + _fourier.MODE] == _fourier.SPLINE and p[off + _fourier.BRICKS] > 0.0:
+        return _ispline(borrowed(p), off, u, v, w)
     bound, curve = p[off + _FOURIER_BOUND], p[off + _FOURIER_CURVE]
     cu, cv, cw = 0.5 * (u[0] + u[1]), 0.5 * (v[0] + v[1]), 0.5 * (w[0] + w[1])
     f, gx, gy, gz = fourier_eval(p, off, cu, cv, cw)
     hu, hv, hw = 0.5 * (u[1] - u[0]), 0.5 * (v[1] - v[0]), 0.5 * (w[1] - w[0])
-    r = up(math.sqrt(hu * hu + hv * hv + hw * hw))
-    spread = up(bound * r)
+    r = fup(math.sqrt(hu * hu + hv * hv + hw * hw))
+    spread = fup(bound * r)
     if curve < math.inf:
         slack = 1e-12 * bound  # a gradient component's rounding
-        near = up(math.sqrt(gx * gx + gy * gy + gz * gz)) + 2.0 * slack
-        spread = min(spread, up(up(near * r) + up(0.5 * up(curve * r) * r)))
-        turn, most = up(curve * r) + slack, up(bound)
+        near = fup(math.sqrt(gx * gx + gy * gy + gz * gz)) + 2.0 * slack
+        spread = min(spread, fup(fup(near * r) + fup(0.5 * fup(curve * r) * r)))
+        turn, most = fup(curve * r) + slack, fup(bound)
         gs = (
-            (max(-most, down(gx - turn)), min(most, up(gx + turn))),
-            (max(-most, down(gy - turn)), min(most, up(gy + turn))),
-            (max(-most, down(gz - turn)), min(most, up(gz + turn))),
+            (max(-most, fdown(gx - turn)), min(most, fup(gx + turn))),
+            (max(-most, fdown(gy - turn)), min(most, fup(gy + turn))),
+            (max(-most, fdown(gz - turn)), min(most, fup(gz + turn))),
         )
     else:
-        g = (-up(bound), up(bound))
+        g = (-fup(bound), fup(bound))
         gs = (g, g, g)
     spread = spread + 1e-12 * (abs(f) + bound)  # and rounding
-    return (down(f - spread), up(f + spread)), gs[0], gs[1], gs[2]
+    return (fdown(f - spread), fup(f + spread)), gs[0], gs[1], gs[2]
+
+
+@_inline
+def _spline_cells(p, off, axis, lo, hi):
+    """A box's side along one axis → the fine cells where the spline's evaluator reads it: a range of cells,
+    a second range where the side wraps round a period (else (−1, −1)), and whether a mirror may turn the
+    derivative's sign there; (−1, …) where the side is not finite.
+
+    The evaluator's coordinate (x − lo)·scale, rounded as it rounds, lies in
+    [a, b], and is ≥ 0 where x is (x − lo ≥ 0 rounds to ≥ 0). Past the box it
+    folds (fsurf.fourier.evaluate._fold): by the period, or mirrored back
+    from the face it crossed. A side within a period (or a mirrored box) of
+    the box is read in the cells it folds onto; a longer one anywhere.
+    """
+    q = p[off + _fourier.AUX + axis]
+    origin, scale = p[off + _fourier.LO + axis], p[off + _fourier.SCALE + axis]
+    a, b = fdown(fdown(lo - origin) * scale), fup(fup(hi - origin) * scale)
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return -1, -1, -1, -1, True
+    if lo >= origin:
+        a = max(a, 0.0)
+    last_cell, margin = int(q) - 1, 1e-12 * q  # margin: the fold's own rounding, near 2q or q
+    if 0.0 <= a and b < q:
+        return int(a), int(b), -1, -1, False
+    if p[off + _fourier.MIRROR] == 0.0:  # periodic
+        if -q <= a < 0.0 and b < q:
+            return 0, max(0, int(b)), max(0, int(a + q - margin)), last_cell, False
+        if 0.0 <= a and b < 2.0 * q:
+            return min(int(a), last_cell), last_cell, 0, min(last_cell, int(b - q + margin)), False
+        return 0, last_cell, -1, -1, False
+    if a < -q or b > 2.0 * q:  # past a whole mirrored box
+        return 0, last_cell, -1, -1, True
+    first, last = max(a, 0.0), min(b, q)
+    if a < 0.0:  # mirrored at the face u = 0: u ↦ −u
+        last = max(last, -a + margin)
+    if b > q:  # mirrored at u = q: u ↦ 2q − u
+        first = min(first, 2.0 * q - b - margin)
+    return max(0, int(first)), min(last_cell, int(last)), -1, -1, True
+
+
+@_inline
+def _ispline(p, off, u, v, w):
+    """A spline term over a box: f within the hull of the coefficients of the cells the box meets, each
+    ∂f/∂x_i within the hull of their differences along x_i (times the cells per world unit, either sign
+    where a mirror may flip it), and f within f(centre) + Σ ∂f/∂x_i · [−h_i, h_i] where that is tighter.
+    A slack of 1e-12 of the coefficients' size covers the evaluator's rounding (64 products, a few ulps)."""
+    i0, i1, i2, i3, fold0 = _spline_cells(p, off, 0, u[0], u[1])
+    j0, j1, j2, j3, fold1 = _spline_cells(p, off, 1, v[0], v[1])
+    k0, k1, k2, k3, fold2 = _spline_cells(p, off, 2, w[0], w[1])
+    if i0 < 0 or j0 < 0 or k0 < 0:
+        return (-math.inf, math.inf), (-math.inf, math.inf), (-math.inf, math.inf), (-math.inf, math.inf)
+    c0, c1, x0, x1, y0, y1, z0, z1 = spline_hull(p, off, i0, i1 + 3, j0, j1 + 3, k0, k1 + 3)
+    if i2 >= 0 or j2 >= 0 or k2 >= 0:  # a side wraps round the period: the cells it wraps onto too
+        for a0, a1 in ((i0, i1), (i2, i3)):
+            for b0, b1 in ((j0, j1), (j2, j3)):
+                for e0, e1 in ((k0, k1), (k2, k3)):
+                    if a0 >= 0 and b0 >= 0 and e0 >= 0:
+                        h = spline_hull(p, off, a0, a1 + 3, b0, b1 + 3, e0, e1 + 3)
+                        c0, c1, x0, x1 = min(c0, h[0]), max(c1, h[1]), min(x0, h[2]), max(x1, h[3])
+                        y0, y1, z0, z1 = min(y0, h[4]), max(y1, h[5]), min(z0, h[6]), max(z1, h[7])
+    slack = 1e-12 * max(abs(c0), abs(c1))
+    gx = _spline_slope(x0, x1, p[off + _fourier.SCALE], slack, fold0)
+    gy = _spline_slope(y0, y1, p[off + _fourier.SCALE + 1], slack, fold1)
+    gz = _spline_slope(z0, z1, p[off + _fourier.SCALE + 2], slack, fold2)
+    flo, fhi = fdown(c0 - slack), fup(c1 + slack)
+    cu, cv, cw = 0.5 * (u[0] + u[1]), 0.5 * (v[0] + v[1]), 0.5 * (w[0] + w[1])
+    f = fourier_eval(p, off, cu, cv, cw)[0]
+    hu, hv, hw = fup(max(u[1] - cu, cu - u[0])), fup(max(v[1] - cv, cv - v[0])), fup(max(w[1] - cw, cw - w[0]))
+    reach = fup(fup(fup(_most(gx) * hu) + fup(_most(gy) * hv)) + fup(_most(gz) * hw))
+    near = fup(reach + 2.0 * slack + 1e-12 * abs(f))  # f's rounding at the centre and at the point
+    return (max(flo, fdown(f - near)), min(fhi, fup(f + near))), gx, gy, gz
+
+
+@_inline
+def _most(g):
+    return max(abs(g[0]), abs(g[1]))
+
+
+@_inline
+def _spline_slope(lo, hi, scale, slack, folded):
+    """A difference hull per fine cell → the derivative's bounds per world unit, both signs where folded."""
+    if folded:
+        lo, hi = min(lo, -hi), max(hi, -lo)
+    return fdown(fdown(lo - slack) * scale), fup(fup(hi + slack) * scale)

@@ -25,6 +25,7 @@ from fsurf.fourier import evaluate, files, series, spec
 from fsurf.kernels import surface as kernel
 from fsurf.lang.parse import parse
 from fsurf.lang.statements import Equation
+from fsurf.march.frustum import PROVEN
 from fsurf.symbols import X, Y, Z
 
 RNG = np.random.default_rng(7)
@@ -234,6 +235,105 @@ def test_interval_kernels_of_a_fourier_term_hold_and_tighten_on_small_boxes(data
     assert monotone > 10
 
 
+@pytest.mark.parametrize("name", ["oct", "random"])
+def test_the_brick_pyramid_holds_every_node_it_is_asked_for(data, name):
+    """spline_hull over any range of nodes holds the min and max of c and of c's differences there, and is
+    exact where the range is one brick (the first level's bricks are the hulls of their own nodes). The
+    grids are 127³ and 19 × 23 × 27 nodes: neither side a whole number of bricks."""
+    term = series.series(data[name], box=((-1, 1),) * 3, eval="spline")
+    grid = term.prepared.data.reshape(term.prepared.shape)
+    n = grid.shape
+    differences = [np.diff(grid, axis=axis) for axis in range(3)]
+    for _ in range(400):
+        lo = RNG.integers(0, n)
+        hi = np.minimum(np.array(n) - 1, lo + RNG.choice([0, 3, 10, 60, 200], size=3))
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        got = evaluate.spline_hull(term.block, 0, lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
+        assert got[0] <= grid[box].min() and grid[box].max() <= got[1]
+        for axis, step in enumerate(differences):
+            if step[box].size:
+                assert got[2 + 2 * axis] <= step[box].min() and step[box].max() <= got[3 + 2 * axis]
+    one = tuple(slice(evaluate.BRICK, 2 * evaluate.BRICK) for _ in range(3))
+    got = evaluate.spline_hull(term.block, 0, *[evaluate.BRICK, 2 * evaluate.BRICK - 1] * 3)
+    assert (got[0], got[1]) == (grid[one].min(), grid[one].max())
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+@pytest.mark.parametrize("spike", [(12, 16, 8), (1, 2, 23), (0, 9, 26)])
+def test_a_splines_bounds_hold_around_a_single_coefficient(periodic, spike):
+    """A grid of zeros but one node is one B-spline basis function: positive out to two cells from its node,
+    zero beyond. Boxes near the edge of its support see only the tail of it, some past the grid's faces,
+    where it is mirrored or repeats; every point's f and ∇f must lie within the bounds of its box (a
+    stencil one node short, a brick left out, or a face folded the wrong way fails here). The spikes sit
+    at the first node of a brick and at the faces."""
+    from fsurf.fourier.options import FourierSpec
+    from fsurf.kernels import inclusion
+
+    q = 24
+    if periodic:  # the stored nodes −1 … q+1 of a grid of q nodes that repeats
+        nodes = np.zeros((q,) * 3)
+        nodes[tuple((i - 1) % q for i in spike)] = 1.0
+        grid = nodes[np.ix_(*[np.arange(-1, q + 2) % q] * 3)]
+    else:
+        grid = np.zeros((q + 3,) * 3)
+        grid[spike] = 1.0
+    prepared = series.Prepared(evaluate.SPLINE, periodic, (q,) * 3, grid.shape, (float(q),) * 3, 0, grid.ravel(),
+                               0, 1, (1.0,) * 3, series.brick_pyramid(grid))  # fmt: skip
+    term = series.FourierTerm(FourierSpec("spike", "spike"), prepared, ((0.0, float(q)),) * 3)  # world = fine cells
+    block = term.block
+    rng = np.random.default_rng(11)
+    at = np.array(spike, dtype=float) - 1.0  # grid index i holds node i − 1, at u = i − 1
+    images = np.array([at, at - q, at + q, -at, 2 * q - at])  # where the folds repeat it (either kind of fold)
+    for _ in range(3000):
+        lo = images[rng.integers(0, len(images), 3), [0, 1, 2]] + rng.uniform(-3.5, 3.2, 3)
+        hi = lo + rng.uniform(0, 1.5, 3) * rng.choice([1, 0.1], 3)
+        (flo, fhi), *gs = inclusion.ifourier(block, 0, (lo[0], hi[0]), (lo[1], hi[1]), (lo[2], hi[2]))
+        f, g = term.evaluate(rng.uniform(lo, hi, size=(20, 3)))
+        assert (flo <= f).all() and (f <= fhi).all()
+        for axis, (glo, ghi) in enumerate(gs):
+            assert (glo <= g[:, axis]).all() and (g[:, axis] <= ghi).all()
+
+
+@pytest.mark.parametrize("name, monotone_boxes", [("oct", 60), ("random", 0)])
+def test_interval_kernels_of_a_spline_hold_past_its_faces_and_prove_small_boxes_monotone(data, name, monotone_boxes):
+    """F and ∇F·d at random points of random boxes lie within the bounds the brick pyramid gives, inside the
+    data's box and past its faces, where the grid is mirrored (oct: the derivative's sign turns) or repeats
+    (random, made periodic); and small boxes on the octahedron are proven monotone (the Lipschitz bound never
+    could; random data is too rough for that at any size)."""
+    from fsurf.kernels import pruned
+
+    extra = ", box=-1:1, periodic=true" if name == "random" else ""
+    text = f"fourier({data[name]}, eval=spline{extra}) = 0.1"
+    r = fsurf.render(text, width=4, height=4, bounds=(-1.5, 1.5), method="robust")
+    assert r.kernel.fourier[0].prepared.mode == evaluate.SPLINE
+    kernels = pruned.compile_pruned(r.kernel.expr, r.kernel.parameters, text)
+    p = r.kernel.parameter_array(r.scene.env.parameters)
+    lo_box, hi_box = r.kernel.fourier[0].box[0]
+    reach = 1.15 * max(abs(lo_box), abs(hi_box))  # boxes cross the faces
+    rng = np.random.default_rng(5)
+    monotone = 0
+    for _ in range(400):
+        centre = rng.uniform(-reach, reach, 3)
+        half = rng.uniform(0, 0.3, 3) * rng.choice([3, 1, 0.1, 0.01, 0.001, 1e-4])
+        for _ in range(8):  # Newton towards the surface: boxes there hold roots, where the slope bound matters
+            f, gx, gy, gz = r.kernel.surface(*centre, p)
+            step = f * np.array([gx, gy, gz]) / (gx * gx + gy * gy + gz * gz + 1e-300)
+            centre = np.clip(centre - step, -reach, reach)
+        lo, hi = centre - half, centre + half
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        box = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
+        flo, fhi, slo, shi = kernels.slope(*box, d[0], d[0], d[1], d[1], d[2], d[2], p, np.zeros(0, np.int8),
+                                           np.zeros(0, np.int8))  # fmt: skip
+        crossed = flo <= 0.0 <= fhi
+        monotone += crossed and not (slo <= 0.0 <= shi)
+        for x in np.concatenate([rng.uniform(lo, hi, size=(40, 3)), [lo, hi]]):
+            f, gx, gy, gz = r.kernel.surface(*x, p)
+            assert flo <= f <= fhi
+            assert not crossed or slo <= gx * d[0] + gy * d[1] + gz * d[2] <= shi
+    assert monotone >= monotone_boxes and (monotone > 0) == (monotone_boxes > 0)
+
+
 def test_truncation_keeps_whole_orbits(data):
     lowest = series.series(data["cos"], terms=125, select="lowest")
     assert lowest.prepared.terms == 125
@@ -384,6 +484,26 @@ def test_the_octahedron_distance_field(data):
     paper = fsurf.render(f"fourier({data['oct']}, terms=125, select=lowest) = 0", **view)  # the paper's 125 terms
     assert paper.hit.mean() > 0.1
     assert paper.kernel.fourier[0].prepared.terms == 125
+
+
+def test_a_spline_scene_is_proven_from_its_coefficients_hulls(data):
+    """The certified marcher on a sampled field: with the brick pyramid's bounds its cells are culled and
+    proven monotone, so a ray needs about 1.3 interval evaluations of its own at 48² (9.6 with the Lipschitz
+    bound alone, which left more hits decided as touches, up to 4 tol off), it finds the hits the robust
+    marcher finds, and every proven one within tol of robust's."""
+    view = dict(width=48, height=48, bounds=(-1.5, 1.5), eye=(3.0, 2.2, 4.0), look_at=(0, 0, 0), fov=35)
+    text = f"fourier({data['oct']}) = 0"
+    certified = fsurf.render(text, method="certified", **view)
+    robust = fsurf.render(text, method="robust", **view)
+    stats = certified.stats
+    own = stats["interval_evals_per_ray_mean"] - stats["shared_interval_evals_per_ray_mean"]
+    assert own < 3.0, f"{own:.2f} interval evaluations a ray of its own"
+    assert stats["unproven_fraction"] == 0.0
+    assert stats["decided_fraction"] < 0.01  # touches at the silhouette, told apart at tol
+    assert np.array_equal(certified.hit, robust.hit) and certified.hit.mean() > 0.1
+    proven = certified.hit & (certified.proof == PROVEN)
+    tol = certified.scene.march_settings().tol
+    assert np.abs(certified.depth[proven] - robust.depth[proven]).max() < 2 * tol
 
 
 def test_an_unbounded_scene_needs_a_box(data):
