@@ -99,13 +99,74 @@ def _coefficient(p, t, c, mz, za, n):
     return 0.0, 0.0, 0.0, za
 
 
+@_jit(inline="always")
+def _four_terms(p, t, c0, mz, za, n, kz0, table, ar, ai, br, bi, ka, kb, f, fx, fy, fz):
+    """Terms c0 … c0+3 of the z row at p[t:], times e_a e_b, added to f and ∇f at every point."""
+    c0r, c0i, k0, r0 = _coefficient(p, t, c0, mz, za, n)
+    c1r, c1i, k1, r1 = _coefficient(p, t, c0 + 1, mz, za, n)
+    c2r, c2i, k2, r2 = _coefficient(p, t, c0 + 2, mz, za, n)
+    c3r, c3i, k3, r3 = _coefficient(p, t, c0 + 3, mz, za, n)
+    k0, k1, k2, k3 = k0 + kz0, k1 + kz0, k2 + kz0, k3 + kz0
+    z0r, z0i, z1r, z1i = _row(table, r0, 0, n), _row(table, r0, 1, n), _row(table, r1, 0, n), _row(table, r1, 1, n)
+    z2r, z2i, z3r, z3i = _row(table, r2, 0, n), _row(table, r2, 1, n), _row(table, r3, 0, n), _row(table, r3, 1, n)
+    for i in range(n):  # plain [i] on row slices: affine loads, no negative-index wraparound, so it vectorises
+        e0r, e0i = z0r[i], z0i[i]
+        e1r, e1i = z1r[i], z1i[i]
+        e2r, e2i = z2r[i], z2i[i]
+        e3r, e3i = z3r[i], z3i[i]
+        t0r, t0i = c0r * e0r - c0i * e0i, c0r * e0i + c0i * e0r
+        t1r, t1i = c1r * e1r - c1i * e1i, c1r * e1i + c1i * e1r
+        t2r, t2i = c2r * e2r - c2i * e2i, c2r * e2i + c2i * e2r
+        t3r, t3i = c3r * e3r - c3i * e3i, c3r * e3i + c3i * e3r
+        sr = (t0r + t1r) + (t2r + t3r)
+        si = (t0i + t1i) + (t2i + t3i)
+        kr = (k0 * t0r + k1 * t1r) + (k2 * t2r + k3 * t3r)
+        ki = (k0 * t0i + k1 * t1i) + (k2 * t2i + k3 * t3i)
+        _add(ar[i], ai[i], br[i], bi[i], sr, si, kr, ki, ka, kb, f, fx, fy, fz, i)
+
+
+@_jit(inline="always")
+def _three_terms(p, t, c0, mz, za, n, kz0, table, ar, ai, br, bi, ka, kb, f, fx, fy, fz):
+    """Terms c0 … c0+2 of the z row at p[t:] (past its end, zero terms), as `_four_terms`."""
+    c0r, c0i, k0, r0 = _coefficient(p, t, c0, mz, za, n)
+    c1r, c1i, k1, r1 = _coefficient(p, t, c0 + 1, mz, za, n)
+    c2r, c2i, k2, r2 = _coefficient(p, t, c0 + 2, mz, za, n)
+    k0, k1, k2 = k0 + kz0, k1 + kz0, k2 + kz0
+    z0r, z0i, z1r, z1i = _row(table, r0, 0, n), _row(table, r0, 1, n), _row(table, r1, 0, n), _row(table, r1, 1, n)
+    z2r, z2i = _row(table, r2, 0, n), _row(table, r2, 1, n)
+    for i in range(n):
+        e0r, e0i = z0r[i], z0i[i]
+        e1r, e1i = z1r[i], z1i[i]
+        e2r, e2i = z2r[i], z2i[i]
+        t0r, t0i = c0r * e0r - c0i * e0i, c0r * e0i + c0i * e0r
+        t1r, t1i = c1r * e1r - c1i * e1i, c1r * e1i + c1i * e1r
+        t2r, t2i = c2r * e2r - c2i * e2i, c2r * e2i + c2i * e2r
+        sr = (t0r + t1r) + t2r
+        si = (t0i + t1i) + t2i
+        kr = (k0 * t0r + k1 * t1r) + k2 * t2r
+        ki = (k0 * t0i + k1 * t1i) + k2 * t2i
+        _add(ar[i], ai[i], br[i], bi[i], sr, si, kr, ki, ka, kb, f, fx, fy, fz, i)
+
+
+@_jit(inline="always")
+def _add(xr, xi, yr, yi, sr, si, kr, ki, ka, kb, f, fx, fy, fz, i):
+    """e_a e_b (Σ_c C e_c) into f, ∂x, ∂y at point i, and e_a e_b (Σ_c k_c C e_c) into ∂z."""
+    wr, wi = xr * yr - xi * yi, xr * yi + xi * yr  # e_a e_b
+    ur, ui = wr * sr - wi * si, wr * si + wi * sr  # e_a e_b Σ_c C e_c
+    f[i] += ur
+    fx[i] += ka * ui
+    fy[i] += kb * ui
+    fz[i] += wr * ki + wi * kr
+
+
 @_jit
 def _dense(p, off, xs, ys, zs, f, fx, fy, fz):
     """The Hermitian half, nested: Σ_a e_a Σ_b e_b Σ_c C_abc e_c, vectorised over the points.
 
     For each (a, b) the sum over c is taken four terms at a time in
-    registers (a short row is padded with zero terms) and multiplied by
-    e_a e_b at once, so the loop over the points reads table rows and
+    registers, the row's last one to three terms as three (padded with zero
+    terms: a 5-wide series' Hermitian half has z rows of 3), and multiplied
+    by e_a e_b at once, so the loop over the points reads table rows and
     updates f, ∂x, ∂y and ∂z, nothing else.
     """
     n = xs.size
@@ -126,47 +187,11 @@ def _dense(p, off, xs, ys, zs, f, fx, fy, fz):
         for b in range(my):
             kb = ky0 + b
             br, bi = _row(table, ya + 2 * b * n, 0, n), _row(table, ya + 2 * b * n, 1, n)
-            for c0 in range(0, mz, 4):
-                c0r, c0i, k0, r0 = _coefficient(p, t, c0, mz, za, n)
-                c1r, c1i, k1, r1 = _coefficient(p, t, c0 + 1, mz, za, n)
-                c2r, c2i, k2, r2 = _coefficient(p, t, c0 + 2, mz, za, n)
-                c3r, c3i, k3, r3 = _coefficient(p, t, c0 + 3, mz, za, n)
-                k0, k1, k2, k3 = k0 + kz0, k1 + kz0, k2 + kz0, k3 + kz0
-                z0r, z0i, z1r, z1i = (
-                    _row(table, r0, 0, n),
-                    _row(table, r0, 1, n),
-                    _row(table, r1, 0, n),
-                    _row(table, r1, 1, n),
-                )
-                z2r, z2i, z3r, z3i = (
-                    _row(table, r2, 0, n),
-                    _row(table, r2, 1, n),
-                    _row(table, r3, 0, n),
-                    _row(table, r3, 1, n),
-                )
-                for i in range(
-                    n
-                ):  # plain [i] on row slices: affine loads, no negative-index wraparound, so it vectorises
-                    e0r, e0i = z0r[i], z0i[i]
-                    e1r, e1i = z1r[i], z1i[i]
-                    e2r, e2i = z2r[i], z2i[i]
-                    e3r, e3i = z3r[i], z3i[i]
-                    t0r, t0i = c0r * e0r - c0i * e0i, c0r * e0i + c0i * e0r
-                    t1r, t1i = c1r * e1r - c1i * e1i, c1r * e1i + c1i * e1r
-                    t2r, t2i = c2r * e2r - c2i * e2i, c2r * e2i + c2i * e2r
-                    t3r, t3i = c3r * e3r - c3i * e3i, c3r * e3i + c3i * e3r
-                    sr = (t0r + t1r) + (t2r + t3r)
-                    si = (t0i + t1i) + (t2i + t3i)
-                    kr = (k0 * t0r + k1 * t1r) + (k2 * t2r + k3 * t3r)
-                    ki = (k0 * t0i + k1 * t1i) + (k2 * t2i + k3 * t3i)
-                    xr, xi = ar[i], ai[i]
-                    yr, yi = br[i], bi[i]
-                    wr, wi = xr * yr - xi * yi, xr * yi + xi * yr  # e_a e_b
-                    ur, ui = wr * sr - wi * si, wr * si + wi * sr  # e_a e_b Σ_c C e_c
-                    f[i] += ur
-                    fx[i] += ka * ui
-                    fy[i] += kb * ui
-                    fz[i] += wr * ki + wi * kr
+            full = mz - mz % 4
+            for c0 in range(0, full, 4):
+                _four_terms(p, t, c0, mz, za, n, kz0, table, ar, ai, br, bi, ka, kb, f, fx, fy, fz)
+            if full < mz:  # the row's last 1-3 terms, as three (a zero term pads): the Hermitian half's z rows
+                _three_terms(p, t, full, mz, za, n, kz0, table, ar, ai, br, bi, ka, kb, f, fx, fy, fz)
             t += 2 * mz
     sx, sy, sz = -p[off + SCALE], -p[off + SCALE + 1], -p[off + SCALE + 2]
     for i in range(n):

@@ -129,12 +129,20 @@ def fourier_files(tmp_path_factory):
 
 
 @pytest.mark.parametrize(
-    "options", ["terms=27, select=lowest", "eval=spline", "eval=direct"], ids=["terms", "spline", "direct"]
-)
+    "options",
+    ["terms=27, select=lowest", "terms=125, select=lowest", "terms=343, select=lowest", "terms=729, select=lowest",
+     "terms=40", "eval=spline", "eval=direct"],
+    ids=["terms 3³", "terms 5³", "terms 7³", "terms 9³", "sparse", "spline", "direct"],
+)  # fmt: skip
 def test_fourier_terms_over_packets(fourier_files, options):
-    """Each fourier evaluator over packets (direct dense or sparse, spline), inside the box and outside it."""
+    """Each fourier evaluator over packets (direct dense or sparse, spline), inside the box and outside it.
+    The dense cubes' z rows (the Hermitian half: 2, 3, 4, 5 and 7 terms) take the four-term groups and
+    the three-term tail in each combination."""
     text = f"fourier({fourier_files}, {options}) + 0.1 sin(x) = 0\nbounds -1.5:1.5"
     kernel, packet, p = _kernels(text)
+    if "terms=" in options and options != "terms=40":
+        side = round(int(options.split("=")[1].split(",")[0]) ** (1 / 3))
+        assert kernel.fourier[0].prepared.shape == (side, side, side // 2 + 1)  # dense: the Hermitian half
     xs, ys, zs = (RNG.uniform(-2.0, 2.0, 300) for _ in range(3))
     expected = _scalar(kernel.surface, xs, ys, zs, p)
     for width in (5, 64):
