@@ -82,8 +82,12 @@ ASPECT = 2.5  # a cell is cut in depth while it is deeper than ASPECT times its 
 # 1.1-1.4x the march time of the marched scenes of bench.hard_scenes and the eggcrate, with the same hits)
 CELL_STACK = 512  # pending cells per tile
 PACKET_RAYS = 64  # rays of monotone cells that wait to be sampled together (`_wait`), when F has a packet kernel
-CHUNK_TILES = 8  # at most this many tiles per compiled call: threads take the next chunk when done, and Ctrl-C and
-# progress are checked between chunks
+# At most this many tiles (an image), or rays (a list), per compiled call: threads take the next chunk when done,
+# and Ctrl-C and progress are checked between chunks. Each call costs about 50 µs of Python under the GIL (its 21
+# arguments typed, the cell counts summed): at 8 tiles a call, a 500² eggcrate's 128 calls took 4-5 ms of its
+# 49 ms march (32 tiles: 45 ms).
+CHUNK_TILES = 32
+CHUNK_RAYS = 2048  # a list's rays may each take a proof of thousands of evaluations: Ctrl-C must not wait long
 
 # each pixel's answer: how much of it is proven
 PROVEN, DECIDED, UNPROVEN = 0, 1, 2  # DECIDED: a touch or a pole told apart at tol, not by a proof
@@ -788,7 +792,7 @@ def march(
     ray's answer depends on the cells it shared; so each of those rays is its
     own one-ray tile and proves its own segment (as with `share=False`:
     `set skip_empty=0`), and its answer is the same whoever asks. Tiles go to
-    the compiled marcher CHUNK_TILES at a time, so Ctrl-C (KeyboardInterrupt)
+    the compiled marcher CHUNK_TILES (or CHUNK_RAYS) at a time, so Ctrl-C (KeyboardInterrupt)
     stops a render between calls and `progress` hears the fraction done.
     The calls run on numba's number of threads (numba.set_num_threads,
     NUMBA_NUM_THREADS), each thread taking the next chunk when it is done
@@ -815,7 +819,7 @@ def march(
     box, p, s = box_array(bounds), np.ascontiguousarray(params, dtype=np.float64), settings.array()
     threads = numba.get_num_threads()
     # a few chunks per thread at least, so that a thread that drew cheap tiles takes more
-    chunk = max(1, min(CHUNK_TILES if grid else CHUNK_TILES * TOP * TOP, count // (8 * threads)))
+    chunk = max(1, min(CHUNK_TILES if grid else CHUNK_RAYS, count // (8 * threads)))
     chunks = [np.arange(start, min(count, start + chunk), dtype=np.int64) for start in range(0, count, chunk)]
     shape_now, depth_budget = hierarchy(), budget(settings)
     cells_lock = threading.Lock()
