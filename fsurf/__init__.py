@@ -14,10 +14,17 @@ fsurf.jitcache); the mesher on the first mesh.
 """
 
 import importlib
+import os
 import types
 
 from fsurf.errors import FsurfError
 from fsurf.version import __version__
+
+# The certified marcher runs on threads of its own beside numba's OpenMP workers (the parallel loops of the
+# shader, the camera and the packet marcher), and libgomp's workers spin for a while after each loop by
+# default, taking a core from it on a 2-core machine: the default method's march at 160² took 10-30% longer
+# (bench/RESULTS.md §8). Set before numba loads libgomp (its first parallel loop); a user's setting stays.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # the API's names → the module that defines each
 _API = {"render": "fsurf.render", "Render": "fsurf.render", "mesh": "fsurf.app.mesh", "Mesh": "fsurf.app.mesh"}

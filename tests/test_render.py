@@ -152,3 +152,17 @@ def test_a_machines_first_render_compiles_the_certified_marcher_aside(monkeypatc
     render("robust")
     render("certified")
     assert asked == ["aside"]
+
+
+def test_openmp_workers_sleep_between_parallel_loops_unless_told_otherwise():
+    """The certified marcher's own threads share the cores with numba's OpenMP workers, which spin after
+    each parallel loop unless OMP_WAIT_POLICY is PASSIVE: importing fsurf sets it (before numba loads
+    libgomp), and leaves a user's own setting alone."""
+    import os
+
+    code = "import os, fsurf; print(os.environ['OMP_WAIT_POLICY'])"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    for preset, expected in ((None, "PASSIVE"), ("ACTIVE", "ACTIVE")):
+        run_env = env if preset is None else {**env, "OMP_WAIT_POLICY": preset}
+        out = subprocess.run([sys.executable, "-c", code], env=run_env, capture_output=True, text=True, check=True)
+        assert out.stdout.strip() == expected
