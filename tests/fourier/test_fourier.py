@@ -207,19 +207,30 @@ def test_interval_kernels_of_a_fourier_term_hold_and_tighten_on_small_boxes(data
     """F and ∇F·d at random points of random boxes lie within the pruned kernels' bounds; on small boxes the
     bounds of ∇F·d come from the Taylor expansion at the centre, so they shrink with the box and can exclude 0
     (the Lipschitz bound alone gives ±L|d| at every size: no cell could be proven monotone)."""
+    text = f"fourier({data[name]}, box=-1.5:1.5, eval=direct) = 0.1"
+    monotone = _bounds_hold_on_boxes_near_the_surface(text, reach=1.3, boxes=300, points=30, seed=3, largest=1)
+    assert monotone > 10
+
+
+def _bounds_hold_on_boxes_near_the_surface(text, reach, boxes, points, seed, largest):
+    """For random boxes (centres within ±reach, moved by Newton steps towards the surface, where bounds of
+    ∇F·d matter; half sides up to 0.3 × `largest` and down to 1e-4 of that), F and ∇F·d at random points of
+    each box (and its two far corners) lie within the pruned slope kernel's bounds. Returns how many boxes
+    that hold a root the kernel proved monotone along a random direction."""
     from fsurf.kernels import pruned
 
-    text = f"fourier({data[name]}, box=-1.5:1.5, eval=direct) = 0.1"
     r = fsurf.render(text, width=4, height=4, bounds=(-1.5, 1.5), method="robust")
     kernels = pruned.compile_pruned(r.kernel.expr, r.kernel.parameters, text)
     p = r.kernel.parameter_array(r.scene.env.parameters)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     monotone = 0
-    for _ in range(300):
-        centre, half = rng.uniform(-1.3, 1.3, 3), rng.uniform(0, 0.3, 3) * rng.choice([1, 0.1, 0.01, 0.001, 1e-4])
-        for _ in range(8):  # Newton towards the surface: boxes there hold roots, where the slope bound matters
+    for _ in range(boxes):
+        centre = rng.uniform(-reach, reach, 3)
+        half = rng.uniform(0, 0.3, 3) * rng.choice([largest, 1, 0.1, 0.01, 0.001, 1e-4])
+        for _ in range(8):
             f, gx, gy, gz = r.kernel.surface(*centre, p)
-            centre = np.clip(centre - f * np.array([gx, gy, gz]) / (gx * gx + gy * gy + gz * gz + 1e-300), -1.4, 1.4)
+            step = f * np.array([gx, gy, gz]) / (gx * gx + gy * gy + gz * gz + 1e-300)
+            centre = np.clip(centre - step, -reach, reach)
         lo, hi = centre - half, centre + half
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
@@ -228,11 +239,11 @@ def test_interval_kernels_of_a_fourier_term_hold_and_tighten_on_small_boxes(data
                                            np.zeros(0, np.int8))  # fmt: skip
         crossed = flo <= 0.0 <= fhi  # (else the kernel skips ∇F·d: the box is ruled out anyway)
         monotone += crossed and not (slo <= 0.0 <= shi)
-        for x in rng.uniform(lo, hi, size=(30, 3)):
+        for x in np.concatenate([rng.uniform(lo, hi, size=(points, 3)), [lo, hi]]):
             f, gx, gy, gz = r.kernel.surface(*x, p)
             assert flo <= f <= fhi
             assert not crossed or slo <= gx * d[0] + gy * d[1] + gz * d[2] <= shi
-    assert monotone > 10
+    return monotone
 
 
 @pytest.mark.parametrize("name", ["oct", "random"])
@@ -300,37 +311,12 @@ def test_interval_kernels_of_a_spline_hold_past_its_faces_and_prove_small_boxes_
     data's box and past its faces, where the grid is mirrored (oct: the derivative's sign turns) or repeats
     (random, made periodic); and small boxes on the octahedron are proven monotone (the Lipschitz bound never
     could; random data is too rough for that at any size)."""
-    from fsurf.kernels import pruned
-
     extra = ", box=-1:1, periodic=true" if name == "random" else ""
     text = f"fourier({data[name]}, eval=spline{extra}) = 0.1"
-    r = fsurf.render(text, width=4, height=4, bounds=(-1.5, 1.5), method="robust")
-    assert r.kernel.fourier[0].prepared.mode == evaluate.SPLINE
-    kernels = pruned.compile_pruned(r.kernel.expr, r.kernel.parameters, text)
-    p = r.kernel.parameter_array(r.scene.env.parameters)
-    lo_box, hi_box = r.kernel.fourier[0].box[0]
-    reach = 1.15 * max(abs(lo_box), abs(hi_box))  # boxes cross the faces
-    rng = np.random.default_rng(5)
-    monotone = 0
-    for _ in range(400):
-        centre = rng.uniform(-reach, reach, 3)
-        half = rng.uniform(0, 0.3, 3) * rng.choice([3, 1, 0.1, 0.01, 0.001, 1e-4])
-        for _ in range(8):  # Newton towards the surface: boxes there hold roots, where the slope bound matters
-            f, gx, gy, gz = r.kernel.surface(*centre, p)
-            step = f * np.array([gx, gy, gz]) / (gx * gx + gy * gy + gz * gz + 1e-300)
-            centre = np.clip(centre - step, -reach, reach)
-        lo, hi = centre - half, centre + half
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        box = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
-        flo, fhi, slo, shi = kernels.slope(*box, d[0], d[0], d[1], d[1], d[2], d[2], p, np.zeros(0, np.int8),
-                                           np.zeros(0, np.int8))  # fmt: skip
-        crossed = flo <= 0.0 <= fhi
-        monotone += crossed and not (slo <= 0.0 <= shi)
-        for x in np.concatenate([rng.uniform(lo, hi, size=(40, 3)), [lo, hi]]):
-            f, gx, gy, gz = r.kernel.surface(*x, p)
-            assert flo <= f <= fhi
-            assert not crossed or slo <= gx * d[0] + gy * d[1] + gz * d[2] <= shi
+    term = series.series(data[name], eval="spline", **({"box": ((-1, 1),) * 3, "periodic": True} if extra else {}))
+    assert term.prepared.mode == evaluate.SPLINE
+    reach = 1.15 * max(abs(term.box[0][0]), abs(term.box[0][1]))  # boxes cross the faces
+    monotone = _bounds_hold_on_boxes_near_the_surface(text, reach, boxes=400, points=40, seed=5, largest=3)
     assert monotone >= monotone_boxes and (monotone > 0) == (monotone_boxes > 0)
 
 
