@@ -22,7 +22,7 @@ from fsurf.version import __version__
 
 # The certified marcher runs on threads of its own beside numba's OpenMP workers (the parallel loops of the
 # shader, the camera and the packet marcher), and libgomp's workers spin for a while after each loop by
-# default, taking a core from it on a 2-core machine: the default method's march at 160² took 10-30% longer
+# default, taking a core from it on a 2-core machine: the default method's march at 160² took 10-45% longer
 # (bench/RESULTS.md §8). Set before numba loads libgomp (its first parallel loop); a user's setting stays.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 

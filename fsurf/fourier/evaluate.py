@@ -324,7 +324,7 @@ def spline_hull(p, off, lo0, hi0, lo1, hi1, lo2, hi2):
     at most 8 bricks. The result may cover a few nodes more, never fewer.
     """
     n0, n1, n2 = int(p[off + _SHAPE]), int(p[off + _SHAPE + 1]), int(p[off + _SHAPE + 2])
-    base, shift = off + int(p[off + BRICKS]), BRICK_SHIFT  # shifts, not divisions: a division costs 40 cycles
+    base, shift = off + int(p[off + BRICKS]), BRICK_SHIFT  # shifts, not divisions (tens of cycles each)
     m0, m1, m2 = ((n0 - 1) >> shift) + 1, ((n1 - 1) >> shift) + 1, ((n2 - 1) >> shift) + 1
     while (
         (hi0 >> shift) - (lo0 >> shift) > 1

@@ -421,7 +421,10 @@ def brick_pyramid(grid: np.ndarray) -> np.ndarray:
     for b in range(0, m[0], SLAB_BRICKS):
         planes = grid[b * BRICK : (b + SLAB_BRICKS) * BRICK + 1]
         own = planes[: SLAB_BRICKS * BRICK]
-        parts = (own, np.diff(planes, axis=0)[: SLAB_BRICKS * BRICK], np.diff(own, axis=1), np.diff(own, axis=2))
+        along_x = np.diff(planes, axis=0)[: SLAB_BRICKS * BRICK]
+        if along_x.shape[0] == 0:  # a last slab of one plane (32k + 1 nodes): no difference starts there
+            along_x = np.diff(grid[-2:], axis=0)  # the last one stands in: a hull of more, never fewer
+        parts = (own, along_x, np.diff(own, axis=1), np.diff(own, axis=2))
         slab = min(SLAB_BRICKS, m[0] - b)
         for k, part in enumerate(parts):
             level[b : b + slab, :, :, 2 * k], level[b : b + slab, :, :, 2 * k + 1] = _brick_hull(part, slab, m)

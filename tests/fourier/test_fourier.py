@@ -269,18 +269,18 @@ def test_the_brick_pyramid_holds_every_node_it_is_asked_for(data, name):
     assert (got[0], got[1]) == (grid[one].min(), grid[one].max())
 
 
+@pytest.mark.parametrize("q", [24, 30])
 @pytest.mark.parametrize("periodic", [False, True])
 @pytest.mark.parametrize("spike", [(12, 16, 8), (1, 2, 23), (0, 9, 26)])
-def test_a_splines_bounds_hold_around_a_single_coefficient(periodic, spike):
+def test_a_splines_bounds_hold_around_a_single_coefficient(periodic, spike, q):
     """A grid of zeros but one node is one B-spline basis function: positive out to two cells from its node,
     zero beyond. Boxes near the edge of its support see only the tail of it, some past the grid's faces,
     where it is mirrored or repeats; every point's f and ∇f must lie within the bounds of its box (a
     stencil one node short, a brick left out, or a face folded the wrong way fails here). The spikes sit
-    at the first node of a brick and at the faces."""
+    at the first node of a brick and at the faces; q = 30 makes 33 nodes a side, one past a slab of bricks."""
     from fsurf.fourier.options import FourierSpec
     from fsurf.kernels import inclusion
 
-    q = 24
     if periodic:  # the stored nodes −1 … q+1 of a grid of q nodes that repeats
         nodes = np.zeros((q,) * 3)
         nodes[tuple((i - 1) % q for i in spike)] = 1.0
