@@ -289,7 +289,20 @@ def _tricubic(typingctx, p, i, plane, row, wx, dx, wy, dy, wz, dz):
 
 @_jit
 def _spline(p, off, x, y, z):
-    """The tricubic B-spline of the resampled interpolant, with its analytic gradient.
+    """The tricubic B-spline of the resampled interpolant, with its analytic gradient."""
+    return _spline_at(p, off, x, y, z)
+
+
+@_jit
+def spline_value(p, off, x, y, z):
+    """The spline's value alone: LLVM leaves out its gradient's arithmetic (about 40% of it) where nothing
+    reads it. For the interval bounds, which need f at a box's centre (fsurf.kernels.inclusion)."""
+    return _spline_at(p, off, x, y, z)[0]
+
+
+@_jit(inline="always")
+def _spline_at(p, off, x, y, z):
+    """(f, ∂f/∂x, ∂f/∂y, ∂f/∂z) of the tricubic B-spline at a world point.
 
     The grid holds nodes −1 … Q+1 on each axis, so a cell inside the box
     reads its 4 × 4 × 4 nodes without wrapping; only points outside fold.

@@ -35,7 +35,7 @@ import numpy as np
 from fsurf.fourier import evaluate as _fourier
 from fsurf.fourier.evaluate import BOUND as _FOURIER_BOUND
 from fsurf.fourier.evaluate import CURVE as _FOURIER_CURVE
-from fsurf.fourier.evaluate import borrowed, fourier_eval, spline_hull
+from fsurf.fourier.evaluate import borrowed, fourier_eval, spline_hull, spline_value
 from fsurf.jitcache import cached_jit
 
 _inline = cached_jit(nogil=True, error_model="numpy")  # LLVM inlines them into each kernel
@@ -554,7 +554,7 @@ def _ispline(p, off, u, v, w):
     gz = _spline_slope(z0, z1, p[off + _fourier.SCALE + 2], slack, fold2)
     flo, fhi = fdown(c0 - slack), fup(c1 + slack)
     cu, cv, cw = 0.5 * (u[0] + u[1]), 0.5 * (v[0] + v[1]), 0.5 * (w[0] + w[1])
-    f = fourier_eval(p, off, cu, cv, cw)[0]
+    f = spline_value(p, off, cu, cv, cw)
     hu, hv, hw = fup(max(u[1] - cu, cu - u[0])), fup(max(v[1] - cv, cv - v[0])), fup(max(w[1] - cw, cw - w[0]))
     reach = fup(fup(fup(_most(gx) * hu) + fup(_most(gy) * hv)) + fup(_most(gz) * hw))
     near = fup(reach + 2.0 * slack + 1e-12 * abs(f))  # f's rounding at the centre and at the point
