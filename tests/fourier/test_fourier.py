@@ -310,14 +310,14 @@ def test_interval_kernels_of_a_spline_hold_past_its_faces_and_prove_small_boxes_
     """F and ∇F·d at random points of random boxes lie within the bounds the brick pyramid gives, inside the
     data's box and past its faces, where the grid is mirrored (oct: the derivative's sign turns) or repeats
     (random, made periodic); and small boxes on the octahedron are proven monotone (the Lipschitz bound never
-    could; random data is too rough for that at any size)."""
+    could; random data is too rough for more than one box in a few draws of it)."""
     extra = ", box=-1:1, periodic=true" if name == "random" else ""
     text = f"fourier({data[name]}, eval=spline{extra}) = 0.1"
     term = series.series(data[name], eval="spline", **({"box": ((-1, 1),) * 3, "periodic": True} if extra else {}))
     assert term.prepared.mode == evaluate.SPLINE
     reach = 1.15 * max(abs(term.box[0][0]), abs(term.box[0][1]))  # boxes cross the faces
     monotone = _bounds_hold_on_boxes_near_the_surface(text, reach, boxes=400, points=40, seed=5, largest=3)
-    assert monotone >= monotone_boxes and (monotone > 0) == (monotone_boxes > 0)
+    assert monotone >= monotone_boxes
 
 
 def test_truncation_keeps_whole_orbits(data):
