@@ -539,15 +539,15 @@ def _ispline(p, off, u, v, w):
     k0, k1, k2, k3, fold2 = _spline_cells(p, off, 2, w[0], w[1])
     if i0 < 0 or j0 < 0 or k0 < 0:
         return (-math.inf, math.inf), (-math.inf, math.inf), (-math.inf, math.inf), (-math.inf, math.inf)
-    c0, c1, x0, x1, y0, y1, z0, z1 = spline_hull(p, off, i0, i1 + 3, j0, j1 + 3, k0, k1 + 3)
-    if i2 >= 0 or j2 >= 0 or k2 >= 0:  # a side wraps round the period: the cells it wraps onto too
-        for a0, a1 in ((i0, i1), (i2, i3)):
-            for b0, b1 in ((j0, j1), (j2, j3)):
-                for e0, e1 in ((k0, k1), (k2, k3)):
-                    if a0 >= 0 and b0 >= 0 and e0 >= 0:
-                        h = spline_hull(p, off, a0, a1 + 3, b0, b1 + 3, e0, e1 + 3)
-                        c0, c1, x0, x1 = min(c0, h[0]), max(c1, h[1]), min(x0, h[2]), max(x1, h[3])
-                        y0, y1, z0, z1 = min(y0, h[4]), max(y1, h[5]), min(z0, h[6]), max(z1, h[7])
+    c0 = x0 = y0 = z0 = math.inf
+    c1 = x1 = y1 = z1 = -math.inf
+    for a0, a1 in ((i0, i1), (i2, i3)):  # where a side wraps round the period, the cells it wraps onto too
+        for b0, b1 in ((j0, j1), (j2, j3)):
+            for e0, e1 in ((k0, k1), (k2, k3)):
+                if a0 >= 0 and b0 >= 0 and e0 >= 0:
+                    h = spline_hull(p, off, a0, a1 + 3, b0, b1 + 3, e0, e1 + 3)
+                    c0, c1, x0, x1 = min(c0, h[0]), max(c1, h[1]), min(x0, h[2]), max(x1, h[3])
+                    y0, y1, z0, z1 = min(y0, h[4]), max(y1, h[5]), min(z0, h[6]), max(z1, h[7])
     slack = 1e-12 * max(abs(c0), abs(c1))
     gx = _spline_slope(x0, x1, p[off + _fourier.SCALE], slack, fold0)
     gy = _spline_slope(y0, y1, p[off + _fourier.SCALE + 1], slack, fold1)
